@@ -99,8 +99,11 @@ use iceoryx2::service::port_factory::publish_subscribe::PortFactory as PubSubSer
 
 use crate::wire::{Done, DoneKind, EstimateHeader, PublicKey, Tick, TickKind};
 
-/// iceoryx2 service variant used by every link: inter-process, ports usable from any thread.
-type Svc = ipc_threadsafe::Service;
+/// The iceoryx2 service variant of every link and of anything else that opens a run's
+/// services: inter-process, with ports used from the thread that made them. Every process of
+/// a run is single-threaded on the round path, and the thread-safe variant's lock around each
+/// port operation costs about 10 us per round at N = 6 (`BENCHMARKS.md`).
+pub type Svc = ipc::Service;
 type EstimateService = PubSubService<Svc, [f64], EstimateHeader>;
 type EstimatePublisher = Publisher<Svc, [f64], EstimateHeader>;
 type EstimateSubscriber = Subscriber<Svc, [f64], EstimateHeader>;
@@ -2480,13 +2483,6 @@ mod tests {
     }
 
     #[test]
-    fn links_can_move_between_threads() {
-        fn is_send<T: Send>() {}
-        is_send::<CoordinatorLink>();
-        is_send::<AgentLink>();
-    }
-
-    #[test]
     fn opening_without_a_coordinator_times_out_naming_the_service() {
         let cfg = ring(unique_run_id("nocoord"), 3, 1);
         let start = Instant::now();
@@ -2598,7 +2594,24 @@ mod tests {
         const N: usize = 3;
         const ROUNDS: u64 = 6;
         let cfg = ring(unique_run_id("observe"), N, 2);
-        let mut coordinator = CoordinatorLink::create(&cfg).unwrap();
+        // Links stay on the thread that made them: the clock thread makes the coordinator's
+        // and says when its services exist.
+        let (created, services_exist) = std::sync::mpsc::channel::<()>();
+        let (go, start_rounds) = std::sync::mpsc::channel::<()>();
+        let clock_cfg = cfg.clone();
+        let clock = std::thread::spawn(move || -> Result<(), RoundError> {
+            let mut coordinator = CoordinatorLink::create(&clock_cfg)?;
+            created.send(()).unwrap();
+            coordinator.wait_all_ready(deadline(20))?;
+            start_rounds.recv().unwrap();
+            for k in 0..ROUNDS {
+                coordinator.broadcast(&Tick::control(TickKind::Run, k))?;
+                coordinator.wait_round(k, 0, deadline(20))?;
+            }
+            coordinator.stop()?;
+            Ok(())
+        });
+        services_exist.recv().unwrap();
         let mut observer = Observer::attach(&cfg.run_id).unwrap();
         assert_eq!(observer.services().len(), 4 + N);
         assert!(observer.services().iter().all(|s| s.observed));
@@ -2629,17 +2642,6 @@ mod tests {
             .collect();
         // The rounds start once the observer has seen every agent ready, so that its port
         // listing below finds every process connected, however the threads are scheduled.
-        let (go, start_rounds) = std::sync::mpsc::channel::<()>();
-        let clock = std::thread::spawn(move || -> Result<(), RoundError> {
-            coordinator.wait_all_ready(deadline(20))?;
-            start_rounds.recv().unwrap();
-            for k in 0..ROUNDS {
-                coordinator.broadcast(&Tick::control(TickKind::Run, k))?;
-                coordinator.wait_round(k, 0, deadline(20))?;
-            }
-            coordinator.stop()?;
-            Ok(())
-        });
         let mut samples = Vec::new();
         let mut ports = None;
         let end = Instant::now() + Duration::from_secs(20);

@@ -598,9 +598,9 @@ fn agent_reporting_a_non_finite_state_stops_the_run_and_the_summary_records_it()
 /// Tries to add a publisher to a service of a live run, as a foreign process would; returns
 /// iceoryx2's refusal.
 fn foreign_publisher_refusal<P>(
-    node: &Node<ipc_threadsafe::Service>,
+    node: &Node<dptco_shared::ipc::Svc>,
     name: &str,
-    open: impl Fn(&Node<ipc_threadsafe::Service>, &ServiceName) -> Result<P, Box<dyn std::fmt::Debug>>,
+    open: impl Fn(&Node<dptco_shared::ipc::Svc>, &ServiceName) -> Result<P, Box<dyn std::fmt::Debug>>,
 ) -> String {
     let service = ServiceName::new(name).unwrap();
     let result = open(node, &service);
@@ -643,7 +643,7 @@ fn foreign_publishers_on_varpi_and_clock_are_refused_and_the_run_is_unaffected()
             .name(&NodeName::new("intruder").unwrap())
             .config(&config)
             .signal_handling_mode(SignalHandlingMode::Disabled)
-            .create::<ipc_threadsafe::Service>()
+            .create::<dptco_shared::ipc::Svc>()
             .unwrap();
         let varpi = foreign_publisher_refusal(&node, &format!("dptco/{run}/varpi/0"), |n, s| {
             let service = n
