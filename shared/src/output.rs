@@ -39,25 +39,38 @@ pub fn csv_header(row: &Row) -> String {
 
 /// One CSV line (no newline).
 pub fn csv_line(row: &Row) -> String {
-    let mut vals = vec![row.t, row.mu];
-    vals.extend(&row.y);
-    vals.extend(&row.varpi);
-    vals.extend(&row.u);
-    vals.extend(row.theta_hat);
-    vals.extend(&row.p);
-    for block in &row.x {
-        vals.extend(block);
+    let mut line = String::new();
+    push_csv_line(row, &mut line);
+    line
+}
+
+/// Appends the CSV line of `row` (no newline) to `out`, formatting in place: a trajectory
+/// row is written at every tick of every agent, on the round path.
+fn push_csv_line(row: &Row, out: &mut String) {
+    use std::fmt::Write as _;
+    let head = [row.t, row.mu];
+    let values = head
+        .iter()
+        .chain(&row.y)
+        .chain(&row.varpi)
+        .chain(&row.u)
+        .chain(&row.theta_hat)
+        .chain(&row.p)
+        .chain(row.x.iter().flatten());
+    for (i, v) in values.enumerate() {
+        if i > 0 {
+            out.push(',');
+        }
+        let _ = write!(out, "{v:?}");
     }
-    vals.iter()
-        .map(|v| format!("{v:?}"))
-        .collect::<Vec<_>>()
-        .join(",")
 }
 
 /// Writes one agent's trajectory file row by row.
 pub struct TrajectoryWriter {
     file: File,
     path: PathBuf,
+    /// The line being written, reused from row to row.
+    line: String,
 }
 
 impl TrajectoryWriter {
@@ -66,13 +79,19 @@ impl TrajectoryWriter {
         let path = dir.join(csv_name(id));
         let mut file = File::create(&path)?;
         writeln!(file, "{}", csv_header(first))?;
-        Ok(TrajectoryWriter { file, path })
+        Ok(TrajectoryWriter {
+            file,
+            path,
+            line: String::new(),
+        })
     }
 
     /// Append one whole row.
     pub fn write(&mut self, row: &Row) -> std::io::Result<()> {
-        let line = format!("{}\n", csv_line(row));
-        self.file.write_all(line.as_bytes())
+        self.line.clear();
+        push_csv_line(row, &mut self.line);
+        self.line.push('\n');
+        self.file.write_all(self.line.as_bytes())
     }
 
     /// Flush to the operating system.
