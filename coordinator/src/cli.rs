@@ -3,7 +3,7 @@
 use clap::{Args, Parser, Subcommand};
 use dptco_shared::args::{LogFormat, ScenarioArgs};
 use dptco_shared::attack::{StandIn, View};
-use dptco_shared::placement::Placement;
+use dptco_shared::placement::{Placement, Scheduling};
 use dptco_shared::scenario::ScenarioError;
 use std::path::PathBuf;
 
@@ -83,6 +83,9 @@ pub struct LaunchArgs {
     /// Which cores the coordinator and agent processes run on (see BENCHMARKS.md).
     #[arg(long, value_enum, default_value_t = Placement::default())]
     pub placement: Placement,
+    /// Kernel scheduling policy of the coordinator and agent processes (see BENCHMARKS.md).
+    #[arg(long, value_enum, default_value_t = Scheduling::default())]
+    pub scheduling: Scheduling,
 }
 
 /// `coordinator recording`.

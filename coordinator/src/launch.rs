@@ -14,7 +14,7 @@ use anyhow::{bail, Context, Result};
 use dptco_shared::args::LogFormat;
 use dptco_shared::ipc;
 use dptco_shared::output::RunRecord;
-use dptco_shared::placement::{self, Placement};
+use dptco_shared::placement::{self, Placement, Scheduling};
 use dptco_shared::scenario::Scenario;
 use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
 use std::ffi::OsString;
@@ -226,6 +226,7 @@ struct Children {
     console: Console,
     /// Cores of the run, and how many processes were started so far (the slot of the next).
     placement: Placement,
+    scheduling: Scheduling,
     cpus: Vec<usize>,
     started: std::cell::Cell<usize>,
 }
@@ -242,10 +243,9 @@ impl Children {
     ) -> Result<()> {
         let mut command = Command::new(program);
         let slot = self.started.replace(self.started.get() + 1);
-        if let Some(cpu) = self.placement.cpu_for(&self.cpus, slot) {
-            placement::pin_command(command.as_std_mut(), cpu)
-                .with_context(|| format!("cannot pin {label} to cpu {cpu}"))?;
-        }
+        let cpu = self.placement.cpu_for(&self.cpus, slot);
+        placement::prepare_command(command.as_std_mut(), cpu, Some(self.scheduling))
+            .with_context(|| format!("cannot place {label} (cpu {cpu:?}, {})", self.scheduling))?;
         let mut child = command
             .args(args)
             .stdin(Stdio::null())
@@ -289,7 +289,8 @@ async fn supervise(
         exits: exit_tx,
         kill: kill_rx,
         console: console.clone(),
-        placement: args.placement,
+        placement: args.placement.resolve(scenario.topology.n()),
+        scheduling: args.scheduling,
         cpus: placement::run_cpus().context("cannot read this process's cpu affinity")?,
         started: std::cell::Cell::new(0),
     };

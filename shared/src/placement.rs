@@ -8,16 +8,31 @@
 //!
 //! The cores are taken from the affinity mask of the process that starts the run, so an outer
 //! `taskset` still decides which cores a run may use at all ([`run_cpus`]).
+//!
+//! [`Scheduling`] chooses the kernel scheduling policy of the same processes. Under the
+//! default policy a process woken by a notification may preempt the one that sent it, which
+//! in a lockstep round only adds switches: the coordinator preempted half-way through waking
+//! the agents, or woken by the first report while the others are still computing.
+//! `SCHED_BATCH` turns that wake-up preemption off without any privilege.
 
 use clap::ValueEnum;
 use std::io;
 
+/// Largest number of agents for which [`Placement::Auto`] keeps a run on one core. Measured
+/// on a 2-core VM (`BENCHMARKS.md`, placement): one core is fastest up to 12 agents, spreading
+/// over the cores from 24 on, where a round has enough agents to run in parallel to pay for
+/// the cross-core wake-ups.
+pub const AUTO_ONE_CORE_MAX_AGENTS: usize = 16;
+
 /// Which cores the processes of a run run on.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Default, ValueEnum)]
 pub enum Placement {
+    /// [`Placement::OneCore`] for runs of up to [`AUTO_ONE_CORE_MAX_AGENTS`] agents,
+    /// [`Placement::Spread`] for larger ones ([`Placement::resolve`]).
+    #[default]
+    Auto,
     /// Every process of the run on the same core (the first of [`run_cpus`]): rounds cost
     /// only same-core context switches.
-    #[default]
     OneCore,
     /// Process `k` of the run (coordinator first, then the agents in order) on core
     /// `k mod cores` of [`run_cpus`].
@@ -30,20 +45,33 @@ impl Placement {
     /// The name used on the command line.
     pub fn name(self) -> &'static str {
         match self {
+            Self::Auto => "auto",
             Self::OneCore => "one-core",
             Self::Spread => "spread",
             Self::Scheduler => "scheduler",
         }
     }
 
+    /// The placement a run of `agents` agents gets: [`Placement::Auto`] decided, every other
+    /// placement as it is.
+    pub fn resolve(self, agents: usize) -> Placement {
+        match self {
+            Self::Auto if agents <= AUTO_ONE_CORE_MAX_AGENTS => Self::OneCore,
+            Self::Auto => Self::Spread,
+            other => other,
+        }
+    }
+
     /// The core for process `slot` of a run (0 for the coordinator, `1 + index` for agent
-    /// `index`) given the allowed cores, or `None` to leave it to the scheduler.
+    /// `index`) given the allowed cores, or `None` to leave it to the scheduler. Resolve
+    /// [`Placement::Auto`] first ([`Placement::resolve`]); unresolved it places like
+    /// [`Placement::OneCore`].
     pub fn cpu_for(self, allowed: &[usize], slot: usize) -> Option<usize> {
         if allowed.is_empty() {
             return None;
         }
         match self {
-            Self::OneCore => Some(allowed[0]),
+            Self::Auto | Self::OneCore => Some(allowed[0]),
             Self::Spread => Some(allowed[slot % allowed.len()]),
             Self::Scheduler => None,
         }
@@ -85,22 +113,93 @@ pub fn run_cpus() -> io::Result<Vec<usize>> {
     Ok(cpus)
 }
 
+/// The kernel scheduling policy of a run's processes.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Default, ValueEnum)]
+pub enum Scheduling {
+    /// `SCHED_BATCH`: a woken process does not preempt the running one, so each process of
+    /// a round runs until it blocks (`BENCHMARKS.md`, scheduling).
+    #[default]
+    Batch,
+    /// `SCHED_OTHER`, the kernel's default, with wake-up preemption.
+    Normal,
+}
+
+impl Scheduling {
+    /// The name used on the command line.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Batch => "batch",
+            Self::Normal => "normal",
+        }
+    }
+
+    fn policy(self) -> libc::c_int {
+        match self {
+            Self::Batch => libc::SCHED_BATCH,
+            Self::Normal => libc::SCHED_OTHER,
+        }
+    }
+}
+
+impl std::fmt::Display for Scheduling {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
 /// Pins the calling process to `cpu`.
 pub fn pin_self(cpu: usize) -> io::Result<()> {
     set_affinity(cpu_set(cpu)?)
 }
 
+/// Gives the calling process the scheduling policy `scheduling`.
+pub fn schedule_self(scheduling: Scheduling) -> io::Result<()> {
+    set_policy(scheduling.policy())
+}
+
 /// Makes the process that `command` starts run on `cpu` only: the affinity is set between
 /// `fork` and `exec`, so the child runs its first instruction already on its core.
 pub fn pin_command(command: &mut std::process::Command, cpu: usize) -> io::Result<()> {
+    prepare_command(command, Some(cpu), None)
+}
+
+/// Makes the process that `command` starts run on `cpu` (if given) with the scheduling policy
+/// `scheduling` (if given), both set between `fork` and `exec`.
+pub fn prepare_command(
+    command: &mut std::process::Command,
+    cpu: Option<usize>,
+    scheduling: Option<Scheduling>,
+) -> io::Result<()> {
     use std::os::unix::process::CommandExt;
-    let set = cpu_set(cpu)?;
-    // SAFETY: the hook only calls `sched_setaffinity`, which is async-signal-safe, on a
-    // value prepared before the fork; it allocates nothing.
+    let set = cpu.map(cpu_set).transpose()?;
+    let policy = scheduling.map(Scheduling::policy);
+    if set.is_none() && policy.is_none() {
+        return Ok(());
+    }
+    // SAFETY: the hook only calls `sched_setaffinity` and `sched_setscheduler`, which are
+    // async-signal-safe, on values prepared before the fork; it allocates nothing.
     unsafe {
-        command.pre_exec(move || set_affinity(set));
+        command.pre_exec(move || {
+            if let Some(set) = set {
+                set_affinity(set)?;
+            }
+            if let Some(policy) = policy {
+                set_policy(policy)?;
+            }
+            Ok(())
+        });
     }
     Ok(())
+}
+
+fn set_policy(policy: libc::c_int) -> io::Result<()> {
+    let param = libc::sched_param { sched_priority: 0 };
+    // SAFETY: a valid `sched_param`; pid 0 is the calling thread.
+    if unsafe { libc::sched_setscheduler(0, policy, &param) } == 0 {
+        Ok(())
+    } else {
+        Err(io::Error::last_os_error())
+    }
 }
 
 fn cpu_set(cpu: usize) -> io::Result<libc::cpu_set_t> {
@@ -133,6 +232,26 @@ mod tests {
     use super::*;
 
     #[test]
+    fn the_scheduling_policy_is_set_in_the_child() {
+        for scheduling in [Scheduling::Batch, Scheduling::Normal] {
+            // `cat /proc/self/stat` prints the child's own status; field 41 is its policy.
+            let mut command = std::process::Command::new("cat");
+            command.arg("/proc/self/stat");
+            prepare_command(&mut command, None, Some(scheduling)).unwrap();
+            let out = command.output().unwrap();
+            let text = String::from_utf8_lossy(&out.stdout);
+            let after_name = text.rsplit_once(')').unwrap().1;
+            let policy: libc::c_int = after_name
+                .split_whitespace()
+                .nth(38)
+                .unwrap()
+                .parse()
+                .unwrap();
+            assert_eq!(policy, scheduling.policy(), "{scheduling}: {text}");
+        }
+    }
+
+    #[test]
     fn cores_are_assigned_per_placement() {
         let allowed = [0, 1];
         assert_eq!(Placement::OneCore.cpu_for(&allowed, 5), Some(0));
@@ -140,6 +259,9 @@ mod tests {
         assert_eq!(Placement::Spread.cpu_for(&allowed, 3), Some(1));
         assert_eq!(Placement::Scheduler.cpu_for(&allowed, 3), None);
         assert_eq!(Placement::OneCore.cpu_for(&[], 0), None);
+        assert_eq!(Placement::Auto.resolve(6), Placement::OneCore);
+        assert_eq!(Placement::Auto.resolve(96), Placement::Spread);
+        assert_eq!(Placement::Scheduler.resolve(6), Placement::Scheduler);
     }
 
     #[test]
