@@ -7,10 +7,10 @@
 
 use anyhow::{Context, Result};
 use clap::Parser;
-use dptco_bench::driver::{self, accuracy, profile, report, round, scaling, Ctx, Sample};
+use dptco_bench::driver::{self, accuracy, profile, report, round, scaling, Ctx, Sample, Setup};
 use dptco_bench::measure;
 use dptco_bench::stats;
-use dptco_shared::placement::{self, Placement};
+use dptco_shared::placement;
 use serde_json::{json, Value};
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -88,11 +88,14 @@ fn load_summary(samples: &[&Sample], ctx: &Ctx) -> Value {
 }
 
 /// The targets of the issue, evaluated on the figures.
-fn checks(results: &Value, default: Placement) -> Value {
+fn checks(results: &Value, default: Setup) -> Value {
     let mut out = Vec::new();
-    let placement = results["round"]["placements"]
-        .as_array()
-        .and_then(|a| a.iter().find(|p| p["placement"] == default.name()));
+    let placement = results["round"]["placements"].as_array().and_then(|a| {
+        a.iter().find(|p| {
+            p["placement"] == default.placement.resolve(6).name()
+                && p["scheduling"] == default.scheduling.name()
+        })
+    });
     if let Some(p) = placement {
         let ratio = |k: &str| p["ratios"][k]["median"].as_f64();
         if let Some(r) = ratio("runtime-q6 / iox") {
@@ -118,6 +121,9 @@ fn checks(results: &Value, default: Placement) -> Value {
                 .and_then(Value::as_f64)
             {
                 out.push(json!({"check": format!("{family}: runtime round cost grows no faster than N (exponent <= 1.05)"), "value": p, "pass": p <= 1.05}));
+                if let Some(floor) = exps.get(&format!("{family} iox")).and_then(Value::as_f64) {
+                    out.push(json!({"check": format!("{family}: runtime round cost grows no faster than the iceoryx2 floor's (exponent <= floor's + 0.05)"), "value": p - floor, "pass": p <= floor + 0.05}));
+                }
             }
         }
     }
@@ -174,52 +180,68 @@ fn run(cli: Cli) -> Result<()> {
     );
     let mut all: Vec<Sample> = Vec::new();
     let mut tables = String::new();
-    let default = ctx.placement;
+    let default = ctx.setup();
+    results["machine"] = machine();
+    results["settings"] = json!({
+        "command": format!("scripts/bench.sh{}", if cli.quick { " --quick" } else { "" }),
+        "quick": cli.quick,
+        "reps": reps,
+        "default_placement": default.placement.name(),
+        "default_scheduling": default.scheduling.name(),
+        "auto_one_core_max_agents": placement::AUTO_ONE_CORE_MAX_AGENTS,
+        "sections": selected,
+        "load1_at_start": load_start,
+    });
+    if let Some(dir) = out.parent() {
+        std::fs::create_dir_all(dir)?;
+    }
+    // The results file is rewritten after every section, so a failure later keeps the
+    // sections already measured.
+    let save = |results: &mut Value, section: &str, samples: &[Sample]| -> Result<()> {
+        let refs: Vec<&Sample> = samples.iter().collect();
+        let mut load = load_summary(&refs, &ctx);
+        load["load1_end"] = json!(measure::load1());
+        results["load"][section] = load;
+        results["seconds"][section] = json!(started.elapsed().as_secs_f64());
+        results["checks"] = checks(results, default);
+        std::fs::write(&out, serde_json::to_string_pretty(results)? + "\n")
+            .with_context(|| format!("cannot write {}", out.display()))
+    };
     if selected.contains(&"round") {
         let f = round::run(&ctx)?;
-        tables += &report::round(&f, default.name());
+        tables += &report::round(
+            &f,
+            Setup {
+                placement: default.placement.resolve(6),
+                scheduling: default.scheduling,
+            },
+        );
         all.extend(f.samples.iter().cloned());
         results["round"] = serde_json::to_value(&f)?;
+        save(&mut results, "round", &f.samples)?;
     }
     if selected.contains(&"scaling") {
         let f = scaling::run(&ctx)?;
         tables += &report::scaling(&f);
         all.extend(f.samples.iter().cloned());
         results["scaling"] = serde_json::to_value(&f)?;
+        save(&mut results, "scaling", &f.samples)?;
     }
     if selected.contains(&"accuracy") {
         let f = accuracy::run(&ctx)?;
         tables += &report::accuracy(&f);
         all.extend(f.samples.iter().cloned());
         results["accuracy"] = serde_json::to_value(&f)?;
+        save(&mut results, "accuracy", &f.samples)?;
     }
     if selected.contains(&"profile") {
         let f = profile::run(&ctx)?;
         tables += &report::profile(&f);
         results["profile"] = serde_json::to_value(&f)?;
+        save(&mut results, "profile", &[])?;
     }
     let refs: Vec<&Sample> = all.iter().collect();
-    let mut load = load_summary(&refs, &ctx);
-    load["load1_start"] = json!(load_start);
-    load["load1_end"] = json!(measure::load1());
-    for s in &selected {
-        results["load"][*s] = load.clone();
-    }
-    results["machine"] = machine();
-    results["settings"] = json!({
-        "command": format!("scripts/bench.sh{}", if cli.quick { " --quick" } else { "" }),
-        "quick": cli.quick,
-        "reps": reps,
-        "default_placement": default.name(),
-        "sections": selected,
-    });
-    results["seconds"][selected.join(",")] = json!(started.elapsed().as_secs_f64());
-    results["checks"] = checks(&results, default);
-    if let Some(dir) = out.parent() {
-        std::fs::create_dir_all(dir)?;
-    }
-    std::fs::write(&out, serde_json::to_string_pretty(&results)? + "\n")
-        .with_context(|| format!("cannot write {}", out.display()))?;
+    let load = load_summary(&refs, &ctx);
     print!("{tables}");
     println!("\n== Checks");
     for c in results["checks"].as_array().into_iter().flatten() {

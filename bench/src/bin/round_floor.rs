@@ -9,7 +9,7 @@
 use anyhow::Result;
 use clap::{Parser, Subcommand};
 use dptco_bench::floor::{self, Plan, Transport};
-use dptco_shared::placement::Placement;
+use dptco_shared::placement::{Placement, Scheduling};
 use std::path::PathBuf;
 use std::process::ExitCode;
 
@@ -37,8 +37,11 @@ enum Cmd {
         #[arg(long, default_value_t = 2)]
         dim: usize,
         /// Which cores the processes run on.
-        #[arg(long, value_enum, default_value_t = Placement::Scheduler)]
+        #[arg(long, value_enum, default_value_t = Placement::default())]
         placement: Placement,
+        /// Kernel scheduling policy of the processes.
+        #[arg(long, value_enum, default_value_t = Scheduling::default())]
+        scheduling: Scheduling,
         /// Run id (default: derived from the process id and the clock).
         #[arg(long)]
         run: Option<String>,
@@ -89,10 +92,11 @@ fn run(cli: Cli) -> Result<()> {
             rounds,
             dim,
             placement,
+            scheduling,
             run,
         } => {
             let plan = Plan::new(run.unwrap_or_else(default_run_id), &topology, dim, rounds)?;
-            let outcome = floor::run_coordinator(transport, &plan, placement)?;
+            let outcome = floor::run_coordinator(transport, &plan, placement, scheduling)?;
             println!("{}", serde_json::to_string(&outcome)?);
             Ok(())
         }

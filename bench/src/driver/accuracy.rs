@@ -190,7 +190,7 @@ fn trial(
         keep: true,
     };
     let start = Instant::now();
-    let result = ctx.run(&program, ctx.placement, false);
+    let result = ctx.run(&program, ctx.setup(), false);
     let seconds = start.elapsed().as_secs_f64();
     let (hit, best, t_hit) = match &result {
         Ok(sample) => {
@@ -233,7 +233,7 @@ fn schedules(ctx: &Ctx, name: &str) -> Result<(Schedules, Vec<Sample>)> {
             args: Vec::new(),
             keep: true,
         },
-        ctx.placement,
+        ctx.setup(),
         false,
     )?;
     let out = reference.out.clone().expect("kept");
@@ -347,7 +347,7 @@ fn schedules(ctx: &Ctx, name: &str) -> Result<(Schedules, Vec<Sample>)> {
         let list = super::rotated(&list, rep);
         let name = format!("to 1e-10 {name} rep {}", rep + 1);
         eprintln!("{name}");
-        let group = ctx.group(&name, || super::run_all(ctx, &list, ctx.placement, false))?;
+        let group = ctx.group(&name, || super::run_all(ctx, &list, ctx.setup(), false))?;
         for s in group {
             by_label.entry(s.program.clone()).or_default().push(s);
         }
@@ -415,7 +415,7 @@ pub fn run(ctx: &Ctx) -> Result<AccuracyFigures> {
         let name = format!("whole process rep {}", rep + 1);
         eprintln!("{name}");
         let list = super::rotated(&programs, rep);
-        samples.extend(ctx.group(&name, || super::run_all(ctx, &list, ctx.placement, false))?);
+        samples.extend(ctx.group(&name, || super::run_all(ctx, &list, ctx.setup(), false))?);
     }
     let stat = |label: &str, f: fn(&Sample) -> f64| {
         Stat::of(

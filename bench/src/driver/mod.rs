@@ -17,7 +17,7 @@ use crate::floor::{Outcome, Transport};
 use crate::measure::{self, Usage};
 use crate::procs::Memory;
 use anyhow::{anyhow, Context, Result};
-use dptco_shared::placement::Placement;
+use dptco_shared::placement::{Placement, Scheduling};
 use serde::Serialize;
 use std::cell::Cell;
 use std::ffi::OsString;
@@ -40,6 +40,8 @@ pub struct Ctx {
     pub quick: bool,
     /// The launcher's default placement.
     pub placement: Placement,
+    /// The launcher's default scheduling policy.
+    pub scheduling: Scheduling,
     /// A group is repeated when other work used more than this share of the machine's CPU.
     pub max_foreign: f64,
     /// How often a busy group is repeated at most.
@@ -69,12 +71,21 @@ impl Ctx {
             reps,
             quick,
             placement: Placement::default(),
+            scheduling: Scheduling::default(),
             max_foreign: 0.15,
             retries: if quick { 1 } else { 3 },
             backoff: Duration::from_secs(if quick { 3 } else { 10 }),
             runs: Cell::new(0),
             repeated: Cell::new(0),
         })
+    }
+
+    /// The launcher's defaults: [`Ctx::placement`] with [`Ctx::scheduling`].
+    pub fn setup(&self) -> Setup {
+        Setup {
+            placement: self.placement,
+            scheduling: self.scheduling,
+        }
     }
 
     /// How many groups were repeated because the machine was busy.
@@ -102,13 +113,12 @@ impl Ctx {
         self.work.join("runs").join(format!("{n:04}-{safe}"))
     }
 
-    /// Runs `program` once and returns its sample.
-    pub fn run(
-        &self,
-        program: &Program,
-        placement: Placement,
-        sample_memory: bool,
-    ) -> Result<Sample> {
+    /// Runs `program` once under `setup` and returns its sample.
+    pub fn run(&self, program: &Program, setup: Setup, sample_memory: bool) -> Result<Sample> {
+        let Setup {
+            placement,
+            scheduling,
+        } = setup;
         let dir = self.next_dir(&program.label());
         std::fs::create_dir_all(&dir)?;
         let log = dir.join("stderr.log");
@@ -124,14 +134,16 @@ impl Ctx {
                     .arg("--topology")
                     .arg(topology)
                     .args(["--rounds", &rounds.to_string()])
-                    .args(["--placement", placement.name()]);
+                    .args(["--placement", placement.name()])
+                    .args(["--scheduling", scheduling.name()]);
                 let done = measure::run(&mut cmd, &log, false)?;
                 let outcome: Outcome = serde_json::from_str(done.stdout.trim())
                     .with_context(|| format!("round-floor output {:?}", done.stdout))?;
                 let _ = std::fs::remove_dir_all(&dir);
                 Ok(Sample {
                     program: program.label(),
-                    placement: placement.name().to_owned(),
+                    placement: outcome.placement,
+                    scheduling: outcome.scheduling,
                     agents: outcome.agents,
                     rounds: outcome.rounds,
                     loop_seconds: outcome.wall_seconds,
@@ -150,6 +162,7 @@ impl Ctx {
                 if launch {
                     cmd.arg("launch").arg("--quiet");
                     cmd.args(["--placement", placement.name()]);
+                    cmd.args(["--scheduling", scheduling.name()]);
                 } else {
                     cmd.arg("simulate");
                 }
@@ -166,14 +179,16 @@ impl Ctx {
                 if !keep {
                     let _ = std::fs::remove_dir_all(&dir);
                 }
+                let agents = summary["agents"].as_u64().unwrap_or(0) as usize;
                 Ok(Sample {
                     program: program.label(),
                     placement: if launch {
-                        placement.name().to_owned()
+                        placement.resolve(agents).name().to_owned()
                     } else {
                         "in-process".to_owned()
                     },
-                    agents: summary["agents"].as_u64().unwrap_or(0) as usize,
+                    scheduling: scheduling.name().to_owned(),
+                    agents,
                     rounds,
                     loop_seconds,
                     us_per_round: 1e6 * loop_seconds / rounds.max(1) as f64,
@@ -295,6 +310,8 @@ pub struct Sample {
     pub program: String,
     /// Placement (or `in-process`).
     pub placement: String,
+    /// Scheduling policy.
+    pub scheduling: String,
     /// Number of agents.
     pub agents: usize,
     /// Rounds run.
@@ -338,15 +355,37 @@ pub fn rotated<T: Clone>(items: &[T], by: usize) -> Vec<T> {
     items[k..].iter().chain(&items[..k]).cloned().collect()
 }
 
-/// Runs every program once, in order, under one placement.
+/// Runs every program once, in order, under one setup.
 pub fn run_all(
     ctx: &Ctx,
     programs: &[Program],
-    placement: Placement,
+    setup: Setup,
     sample_memory: bool,
 ) -> Result<Vec<Sample>> {
     programs
         .iter()
-        .map(|p| ctx.run(p, placement, sample_memory))
+        .map(|p| ctx.run(p, setup, sample_memory))
         .collect()
+}
+
+/// Where and how the processes of a measured run are scheduled.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Setup {
+    /// Cores.
+    pub placement: Placement,
+    /// Kernel scheduling policy.
+    pub scheduling: Scheduling,
+}
+
+impl Setup {
+    /// `<placement>/<scheduling>`, e.g. `one-core/batch`.
+    pub fn name(self) -> String {
+        format!("{}/{}", self.placement, self.scheduling)
+    }
+}
+
+impl std::fmt::Display for Setup {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(&self.name())
+    }
 }

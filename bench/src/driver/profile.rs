@@ -139,6 +139,8 @@ fn strace_counts(ctx: &Ctx, program: &Program) -> Result<BTreeMap<String, f64>> 
                     &rounds.to_string(),
                     "--placement",
                     ctx.placement.name(),
+                    "--scheduling",
+                    ctx.scheduling.name(),
                 ]);
         }
         Program::Launch { scenario, args, .. } => {
@@ -148,6 +150,8 @@ fn strace_counts(ctx: &Ctx, program: &Program) -> Result<BTreeMap<String, f64>> 
                     "--quiet",
                     "--placement",
                     ctx.placement.name(),
+                    "--scheduling",
+                    ctx.scheduling.name(),
                     "--scenario",
                 ])
                 .arg(scenario)
@@ -157,12 +161,21 @@ fn strace_counts(ctx: &Ctx, program: &Program) -> Result<BTreeMap<String, f64>> 
         }
         Program::Simulate { .. } => anyhow::bail!("not profiled"),
     }
+    let log = ctx
+        .work
+        .join("runs")
+        .join(format!("strace-{}.log", program.label()));
     let status = cmd
         .stdout(std::process::Stdio::null())
-        .stderr(std::process::Stdio::null())
+        .stderr(std::fs::File::create(&log)?)
         .status()
         .context("cannot run strace")?;
-    anyhow::ensure!(status.success(), "strace run of {} failed", program.label());
+    anyhow::ensure!(
+        status.success(),
+        "strace run of {} failed ({status}; see {})",
+        program.label(),
+        log.display()
+    );
     let text = std::fs::read_to_string(&file)?;
     let mut counts = BTreeMap::new();
     for line in text.lines() {
@@ -249,6 +262,8 @@ fn perf_profile(ctx: &Ctx) -> Result<CpuProfile> {
             "--quiet",
             "--placement",
             ctx.placement.name(),
+            "--scheduling",
+            ctx.scheduling.name(),
             "--scenario",
         ])
         .arg(ctx.scenario("quadratic-ring6"))
@@ -332,7 +347,7 @@ pub fn run(ctx: &Ctx) -> Result<ProfileFigures> {
         eprintln!("{name}");
         let list: Vec<Program> = short.iter().chain(&long).cloned().collect();
         let group = ctx.group(&name, || {
-            super::run_all(ctx, &rotated(&list, rep), ctx.placement, false)
+            super::run_all(ctx, &rotated(&list, rep), ctx.setup(), false)
         })?;
         for label in short.iter().map(Program::label) {
             let find = |rounds: u64| -> Option<&Sample> {
@@ -361,22 +376,27 @@ pub fn run(ctx: &Ctx) -> Result<ProfileFigures> {
         let Some(v) = diffs.get(&label) else { continue };
         let col = |i: usize| Stat::of(&v.iter().map(|x| x[i]).collect::<Vec<_>>());
         let (mut syscalls, mut syscalls_total) = (BTreeMap::new(), None);
-        if strace {
-            let (s1, s2) = (500u64, 1500u64);
-            let a = strace_counts(
-                ctx,
-                &programs(ctx, s1)?
-                    .into_iter()
-                    .find(|x| x.label() == label)
-                    .expect("same list"),
-            )?;
-            let b = strace_counts(
-                ctx,
-                &programs(ctx, s2)?
-                    .into_iter()
-                    .find(|x| x.label() == label)
-                    .expect("same list"),
-            )?;
+        let (s1, s2) = (500u64, 1500u64);
+        let count = |rounds: u64| -> Result<BTreeMap<String, f64>> {
+            let program = programs(ctx, rounds)?
+                .into_iter()
+                .find(|x| x.label() == label)
+                .expect("same list");
+            // A run slowed down by strace can miss a deadline; one retry.
+            strace_counts(ctx, &program).or_else(|_| strace_counts(ctx, &program))
+        };
+        let counted = if strace {
+            match (count(s1), count(s2)) {
+                (Ok(a), Ok(b)) => Some((a, b)),
+                (Err(e), _) | (_, Err(e)) => {
+                    eprintln!("  strace of {label} failed: {e:#}");
+                    None
+                }
+            }
+        } else {
+            None
+        };
+        if let Some((a, b)) = counted {
             let dr = (s2 - s1) as f64;
             for (name, cb) in &b {
                 let per = (cb - a.get(name).copied().unwrap_or(0.0)) / dr;

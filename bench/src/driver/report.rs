@@ -2,8 +2,9 @@
 
 use super::accuracy::AccuracyFigures;
 use super::profile::ProfileFigures;
-use super::round::{RoundFigures, PLACEMENTS};
+use super::round::RoundFigures;
 use super::scaling::ScalingFigures;
+use super::Setup;
 use crate::stats::Stat;
 use std::fmt::Write;
 
@@ -22,7 +23,7 @@ fn secs(s: Option<&Stat>) -> String {
 }
 
 /// Figures 2 and 5.
-pub fn round(f: &RoundFigures, default: &str) -> String {
+pub fn round(f: &RoundFigures, default: Setup) -> String {
     let mut o = String::new();
     let _ = writeln!(
         o,
@@ -41,16 +42,10 @@ pub fn round(f: &RoundFigures, default: &str) -> String {
         "simulate-ex1",
     ];
     let _ = write!(o, "{:<16}", "program");
-    for p in PLACEMENTS {
-        let _ = write!(
-            o,
-            " {:>24}",
-            if p.name() == default {
-                format!("{} (default)", p.name())
-            } else {
-                p.name().to_owned()
-            }
-        );
+    for p in &f.placements {
+        let name = format!("{}/{}", p.placement, p.scheduling);
+        let mark = if name == default.name() { "*" } else { "" };
+        let _ = write!(o, " {:>24}", format!("{name}{mark}"));
     }
     let _ = writeln!(o);
     for prog in programs {
@@ -60,6 +55,7 @@ pub fn round(f: &RoundFigures, default: &str) -> String {
         }
         let _ = writeln!(o);
     }
+    let _ = writeln!(o, "(* the launcher's default)");
     let _ = writeln!(o, "ratios (per repetition, median [min-max]):");
     if let Some(first) = f.placements.first() {
         for name in first.ratios.keys() {
@@ -67,7 +63,7 @@ pub fn round(f: &RoundFigures, default: &str) -> String {
             for p in &f.placements {
                 let _ = write!(
                     o,
-                    " {:>18}",
+                    " {:>24}",
                     p.ratios.get(name).map_or("-".into(), |s| format!(
                         "{:.2} [{:.2}-{:.2}]",
                         s.median, s.min, s.max
@@ -82,9 +78,9 @@ pub fn round(f: &RoundFigures, default: &str) -> String {
         for l in &f.larger {
             let _ = writeln!(
                 o,
-                "  N = {:<3} {:<10} iox {:>9}  runtime {:>9}",
+                "  N = {:<3} {:<16} iox {:>9}  runtime {:>9}",
                 l.agents,
-                l.placement,
+                format!("{}/{}", l.placement, l.scheduling),
                 med(l.us_per_round.get("iox")),
                 med(l.us_per_round.get("runtime"))
             );

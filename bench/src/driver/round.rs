@@ -10,11 +10,11 @@
 //! process (`simulate-*`), whose round cost is the mathematics alone.
 
 use super::scaling::{self, Family};
-use super::{rotated, run_all, us_stat, Ctx, Program, Sample};
+use super::{rotated, run_all, us_stat, Ctx, Program, Sample, Setup};
 use crate::floor::Transport;
 use crate::stats::Stat;
 use anyhow::Result;
-use dptco_shared::placement::Placement;
+use dptco_shared::placement::{Placement, Scheduling};
 use dptco_shared::scenario::{Overrides, Scenario};
 use serde::Serialize;
 use std::collections::BTreeMap;
@@ -22,6 +22,22 @@ use std::collections::BTreeMap;
 /// Every placement, in the order measured.
 pub const PLACEMENTS: [Placement; 3] =
     [Placement::OneCore, Placement::Spread, Placement::Scheduler];
+
+/// Every scheduling policy, in the order measured.
+pub const SCHEDULINGS: [Scheduling; 2] = [Scheduling::Batch, Scheduling::Normal];
+
+/// The setups of the `N = 6` comparison: every placement under every policy.
+pub fn setups() -> Vec<Setup> {
+    SCHEDULINGS
+        .iter()
+        .flat_map(|&scheduling| {
+            PLACEMENTS.iter().map(move |&placement| Setup {
+                placement,
+                scheduling,
+            })
+        })
+        .collect()
+}
 
 /// Ratios reported per repetition: `(name, numerator, denominator)`.
 const RATIOS: [(&str, &str, &str); 9] = [
@@ -36,11 +52,13 @@ const RATIOS: [(&str, &str, &str); 9] = [
     ("runtime-ex1 / uds", "runtime-ex1", "uds"),
 ];
 
-/// Results of one placement.
+/// Results of one setup (placement and scheduling policy).
 #[derive(Debug, Serialize)]
 pub struct PlacementFigures {
     /// Placement.
     pub placement: String,
+    /// Scheduling policy.
+    pub scheduling: String,
     /// Microseconds per round of each program.
     pub us_per_round: BTreeMap<String, Stat>,
     /// Ratios of round costs, one per repetition (taken within the repetition).
@@ -54,7 +72,7 @@ pub struct PlacementFigures {
 pub struct RoundFigures {
     /// Rounds of every run (the runtime's rounds on `quadratic-ring6`).
     pub rounds: u64,
-    /// Per placement.
+    /// Per setup (placement and scheduling policy).
     pub placements: Vec<PlacementFigures>,
     /// Larger graphs (rings) under each placement: microseconds per round.
     pub larger: Vec<LargerPlacement>,
@@ -62,13 +80,15 @@ pub struct RoundFigures {
     pub samples: Vec<Sample>,
 }
 
-/// Placement of a larger ring.
+/// Placement of a larger ring (under the default scheduling policy).
 #[derive(Debug, Serialize)]
 pub struct LargerPlacement {
     /// Number of agents.
     pub agents: usize,
     /// Placement.
     pub placement: String,
+    /// Scheduling policy.
+    pub scheduling: String,
     /// Microseconds per round of each program.
     pub us_per_round: BTreeMap<String, Stat>,
 }
@@ -142,30 +162,33 @@ pub fn run(ctx: &Ctx) -> Result<RoundFigures> {
         launch("runtime-q6", &q6),
         launch("runtime-ex1", &ex1),
     ];
-    let mut by_placement: BTreeMap<&str, Vec<Vec<Sample>>> = BTreeMap::new();
+    let setups = setups();
+    let default = Setup {
+        placement: ctx.placement.resolve(6),
+        scheduling: ctx.scheduling,
+    };
+    let mut by_setup: BTreeMap<String, Vec<Vec<Sample>>> = BTreeMap::new();
     for rep in 0..ctx.reps {
-        for (i, &placement) in PLACEMENTS.iter().enumerate() {
+        for (i, &setup) in setups.iter().enumerate() {
             let mut list = rotated(&programs, rep + i);
-            if placement == ctx.placement {
+            if setup == default {
                 list.push(simulate("simulate-q6", &q6));
                 list.push(simulate("simulate-ex1", &ex1));
             }
-            let name = format!("round N=6 {placement} rep {}", rep + 1);
+            let name = format!("round N=6 {setup} rep {}", rep + 1);
             eprintln!("{name}");
-            let group = ctx.group(&name, || run_all(ctx, &list, placement, false))?;
-            by_placement
-                .entry(placement.name())
-                .or_default()
-                .push(group);
+            let group = ctx.group(&name, || run_all(ctx, &list, setup, false))?;
+            by_setup.entry(setup.name()).or_default().push(group);
         }
     }
     let mut placements = Vec::new();
     let mut samples = Vec::new();
-    for placement in PLACEMENTS {
-        let groups = by_placement.remove(placement.name()).unwrap_or_default();
+    for setup in &setups {
+        let groups = by_setup.remove(&setup.name()).unwrap_or_default();
         let flat: Vec<Sample> = groups.iter().flatten().cloned().collect();
         placements.push(PlacementFigures {
-            placement: placement.name().to_owned(),
+            placement: setup.placement.name().to_owned(),
+            scheduling: setup.scheduling.name().to_owned(),
             us_per_round: per_program(&flat, |s| s.us_per_round),
             ratios: ratio_stats(&groups),
             switches_per_round: per_program(&flat, |s| {
@@ -191,11 +214,14 @@ pub fn run(ctx: &Ctx) -> Result<RoundFigures> {
         let mut by: BTreeMap<&str, Vec<Sample>> = BTreeMap::new();
         for rep in 0..ctx.reps.min(3) {
             for &placement in &PLACEMENTS {
-                let name = format!("placement N={n} {placement} rep {}", rep + 1);
+                let setup = Setup {
+                    placement,
+                    scheduling: ctx.scheduling,
+                };
+                let name = format!("placement N={n} {setup} rep {}", rep + 1);
                 eprintln!("{name}");
-                let group = ctx.group(&name, || {
-                    run_all(ctx, &rotated(&list, rep), placement, false)
-                })?;
+                let group =
+                    ctx.group(&name, || run_all(ctx, &rotated(&list, rep), setup, false))?;
                 by.entry(placement.name()).or_default().extend(group);
             }
         }
@@ -204,6 +230,7 @@ pub fn run(ctx: &Ctx) -> Result<RoundFigures> {
             larger.push(LargerPlacement {
                 agents: n,
                 placement: placement.name().to_owned(),
+                scheduling: ctx.scheduling.name().to_owned(),
                 us_per_round: per_program(&flat, |s| s.us_per_round),
             });
             samples.extend(flat);
@@ -217,12 +244,12 @@ pub fn run(ctx: &Ctx) -> Result<RoundFigures> {
     })
 }
 
-/// The median round cost of `program` under `placement`, if measured.
-pub fn median_of(figures: &RoundFigures, placement: Placement, program: &str) -> Option<f64> {
+/// The median round cost of `program` under `setup`, if measured.
+pub fn median_of(figures: &RoundFigures, setup: Setup, program: &str) -> Option<f64> {
     figures
         .placements
         .iter()
-        .find(|p| p.placement == placement.name())
+        .find(|p| p.placement == setup.placement.name() && p.scheduling == setup.scheduling.name())
         .and_then(|p| p.us_per_round.get(program))
         .map(|s| s.median)
 }

@@ -2,7 +2,7 @@
 //! connected graphs, with scaffolded quadratic scenarios.
 //!
 //! Each graph gets a scenario from `coordinator scaffold` (seed 1). Its run is shortened with
-//! `--eps` to a target number of rounds (about `24000 / N`, between 400 and 4000), since the
+//! `--eps` to a target number of rounds (about `60000 / N`, between 600 and 8000), since the
 //! round cost does not depend on how close to `T` the run ends; the floors run the same
 //! number of rounds on the same graph. One group per repetition runs the `iox`, `links` and
 //! `uds` floors and the runtime; in the first repetition the runtime's agent processes are
@@ -84,9 +84,9 @@ impl Scaled {
     }
 }
 
-/// Target number of rounds for `n` agents.
+/// Target number of rounds for `n` agents: about a second of rounds.
 fn target_rounds(n: usize) -> u64 {
-    (24_000 / n as u64).clamp(400, 4000)
+    (60_000 / n as u64).clamp(600, 8000)
 }
 
 /// The scaffolded scenario of `family` with `n` agents (written once per session).
@@ -232,7 +232,7 @@ pub fn run(ctx: &Ctx) -> Result<ScalingFigures> {
                 let name = format!("scaling {} N={n} rep {}", family.name(), rep + 1);
                 eprintln!("{name}");
                 let list = rotated(&programs, rep);
-                let group = ctx.group(&name, || run_all(ctx, &list, ctx.placement, rep == 0))?;
+                let group = ctx.group(&name, || run_all(ctx, &list, ctx.setup(), rep == 0))?;
                 flat.extend(group);
             }
             let mut us = BTreeMap::new();

@@ -30,7 +30,7 @@ pub mod uds;
 
 use anyhow::{bail, Context, Result};
 use clap::ValueEnum;
-use dptco_shared::placement::{self, Placement};
+use dptco_shared::placement::{self, Placement, Scheduling};
 use serde::{Deserialize, Serialize};
 use std::ffi::OsString;
 use std::path::{Path, PathBuf};
@@ -128,6 +128,8 @@ pub struct Outcome {
     pub transport: Transport,
     /// Placement of the processes.
     pub placement: String,
+    /// Scheduling policy of the processes.
+    pub scheduling: String,
     /// Number of agents.
     pub agents: usize,
     /// Number of directed neighbour links (sum of the degrees).
@@ -154,6 +156,7 @@ impl Agents {
         transport: Transport,
         plan: &Plan,
         placement: Placement,
+        scheduling: Scheduling,
         cpus: &[usize],
     ) -> Result<Agents> {
         let exe = std::env::current_exe().context("cannot locate this executable")?;
@@ -176,9 +179,11 @@ impl Agents {
             ];
             let mut command = Command::new(&exe);
             command.args(args).stdin(Stdio::null());
-            if let Some(cpu) = placement.cpu_for(cpus, 1 + i) {
-                placement::pin_command(&mut command, cpu)?;
-            }
+            placement::prepare_command(
+                &mut command,
+                placement.cpu_for(cpus, 1 + i),
+                Some(scheduling),
+            )?;
             let child = command
                 .spawn()
                 .with_context(|| format!("cannot start agent {i}"))?;
@@ -221,15 +226,23 @@ impl Drop for Agents {
     }
 }
 
-/// Runs the coordinator of a floor run: pins this process to slot 0 of `placement`, sets up
-/// the transport, starts the agents, times `plan.rounds` rounds and stops the agents.
-pub fn run_coordinator(transport: Transport, plan: &Plan, placement: Placement) -> Result<Outcome> {
+/// Runs the coordinator of a floor run: pins this process to slot 0 of `placement`, gives it
+/// and the agents the policy `scheduling`, sets up the transport, starts the agents, times
+/// `plan.rounds` rounds and stops the agents.
+pub fn run_coordinator(
+    transport: Transport,
+    plan: &Plan,
+    placement: Placement,
+    scheduling: Scheduling,
+) -> Result<Outcome> {
+    let placement = placement.resolve(plan.n());
     // The cores are read before this process pins itself, which narrows its own mask.
     let cpus = placement::run_cpus()?;
     if let Some(cpu) = placement.cpu_for(&cpus, 0) {
         placement::pin_self(cpu)?;
     }
-    let spawn = || Agents::spawn(transport, plan, placement, &cpus);
+    placement::schedule_self(scheduling)?;
+    let spawn = || Agents::spawn(transport, plan, placement, scheduling, &cpus);
     let (wall, agent_memory) = match transport {
         Transport::Iox => iox::coordinator::<ipc::Service>(plan, Wait::Listener, &spawn)?,
         Transport::IoxThreadsafe => {
@@ -243,6 +256,7 @@ pub fn run_coordinator(transport: Transport, plan: &Plan, placement: Placement) 
     Ok(Outcome {
         transport,
         placement: placement.name().to_owned(),
+        scheduling: scheduling.name().to_owned(),
         agents: plan.n(),
         links: plan.neighbours.iter().map(Vec::len).sum(),
         rounds: plan.rounds,
