@@ -19,9 +19,9 @@ use clap::ValueEnum;
 use std::io;
 
 /// Largest number of agents for which [`Placement::Auto`] keeps a run on one core. Measured
-/// on a 2-core VM (`BENCHMARKS.md`, placement): one core is fastest up to 12 agents, spreading
-/// over the cores from 24 on, where a round has enough agents to run in parallel to pay for
-/// the cross-core wake-ups.
+/// on a 2-core VM (`BENCHMARKS.md`, placement): one core is fastest at 6 agents (by a third),
+/// one core and spreading tie at 12, and spreading wins from 24 on, where a round has enough
+/// agents running in parallel to pay for its cross-core wake-ups.
 pub const AUTO_ONE_CORE_MAX_AGENTS: usize = 16;
 
 /// Which cores the processes of a run run on.

@@ -36,6 +36,7 @@ pub fn round(f: &RoundFigures, default: Setup) -> String {
         "iox-poll",
         "links",
         "uds",
+        "handoff",
         "runtime-q6",
         "runtime-ex1",
         "simulate-q6",
@@ -98,11 +99,12 @@ pub fn scaling(f: &ScalingFigures) -> String {
     );
     let _ = writeln!(
         o,
-        "{:<7} {:>4} {:>6} {:>6} {:>9} {:>9} {:>9} {:>9} {:>10} {:>9} {:>9} {:>9}",
+        "{:<7} {:>4} {:>6} {:>6} {:>9} {:>9} {:>9} {:>9} {:>9} {:>10} {:>9} {:>9} {:>9}",
         "graph",
         "N",
         "links",
         "rounds",
+        "handoff",
         "iox",
         "links",
         "uds",
@@ -117,11 +119,12 @@ pub fn scaling(f: &ScalingFigures) -> String {
         let mem = p.runtime_agent_memory.as_ref();
         let _ = writeln!(
             o,
-            "{:<7} {:>4} {:>6} {:>6} {:>9} {:>9} {:>9} {:>9} {:>10} {:>9} {:>9} {:>9}",
+            "{:<7} {:>4} {:>6} {:>6} {:>9} {:>9} {:>9} {:>9} {:>9} {:>10} {:>9} {:>9} {:>9}",
             p.family.name(),
             p.agents,
             p.links,
             p.rounds,
+            med(p.us_per_round.get("handoff")),
             med(p.us_per_round.get("iox")),
             med(p.us_per_round.get("links")),
             med(p.us_per_round.get("uds")),

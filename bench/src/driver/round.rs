@@ -4,7 +4,8 @@
 //! One group per repetition and placement runs, back to back: the raw iceoryx2 floor (`iox`;
 //! `iox-threadsafe` with the service variant the runtime uses; `iox-poll` waiting the way the
 //! runtime's transport does), the runtime's transport
-//! links without the engine (`links`), the Unix-socket floor (`uds`), and the full runtime on
+//! links without the engine (`links`), the Unix-socket floor (`uds`), the bare wake-ups of a
+//! round (`handoff`), and the full runtime on
 //! `quadratic-ring6` and on Example 1. The floors run as many rounds as the runtime does on
 //! `quadratic-ring6`. Under the default placement the group also runs both scenarios in one
 //! process (`simulate-*`), whose round cost is the mathematics alone.
@@ -40,9 +41,11 @@ pub fn setups() -> Vec<Setup> {
 }
 
 /// Ratios reported per repetition: `(name, numerator, denominator)`.
-const RATIOS: [(&str, &str, &str); 9] = [
+const RATIOS: [(&str, &str, &str); 11] = [
     ("runtime-q6 / iox", "runtime-q6", "iox"),
     ("runtime-q6 / uds", "runtime-q6", "uds"),
+    ("runtime-q6 / handoff", "runtime-q6", "handoff"),
+    ("iox / handoff", "iox", "handoff"),
     ("runtime-q6 / links", "runtime-q6", "links"),
     ("links / iox", "links", "iox"),
     ("iox-threadsafe / iox", "iox-threadsafe", "iox"),
@@ -159,6 +162,7 @@ pub fn run(ctx: &Ctx) -> Result<RoundFigures> {
         floor(Transport::IoxPoll),
         floor(Transport::Links),
         floor(Transport::Uds),
+        floor(Transport::Handoff),
         launch("runtime-q6", &q6),
         launch("runtime-ex1", &ex1),
     ];

@@ -4,8 +4,8 @@
 //! Each graph gets a scenario from `coordinator scaffold` (seed 1). Its run is shortened with
 //! `--eps` to a target number of rounds (about `60000 / N`, between 600 and 8000), since the
 //! round cost does not depend on how close to `T` the run ends; the floors run the same
-//! number of rounds on the same graph. One group per repetition runs the `iox`, `links` and
-//! `uds` floors and the runtime; in the first repetition the runtime's agent processes are
+//! number of rounds on the same graph. One group per repetition runs the `iox`, `links`, `uds`
+//! and `handoff` floors and the runtime; in the first repetition the runtime's agent processes are
 //! sampled for their memory.
 
 use super::{rotated, run_all, Ctx, Program, Sample};
@@ -225,6 +225,7 @@ pub fn run(ctx: &Ctx) -> Result<ScalingFigures> {
                 sc.floor(Transport::Iox),
                 sc.floor(Transport::Links),
                 sc.floor(Transport::Uds),
+                sc.floor(Transport::Handoff),
                 sc.launch("runtime"),
             ];
             let mut flat = Vec::new();
@@ -236,7 +237,7 @@ pub fn run(ctx: &Ctx) -> Result<ScalingFigures> {
                 flat.extend(group);
             }
             let mut us = BTreeMap::new();
-            for p in ["iox", "links", "uds", "runtime"] {
+            for p in ["iox", "links", "uds", "handoff", "runtime"] {
                 if let Some(s) = super::us_stat(&flat, p) {
                     us.insert(p.to_owned(), s);
                 }
@@ -266,7 +267,7 @@ pub fn run(ctx: &Ctx) -> Result<ScalingFigures> {
     }
     let mut exponents = BTreeMap::new();
     for family in families {
-        for p in ["iox", "links", "uds", "runtime"] {
+        for p in ["iox", "links", "uds", "handoff", "runtime"] {
             let pts: Vec<(f64, f64)> = points
                 .iter()
                 .filter(|pt| pt.family == family)

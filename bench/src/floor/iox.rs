@@ -113,14 +113,20 @@ where
             bail!("timed out waiting for {what}");
         }
         match wait {
-            Wait::Listener => {
-                listener.timed_wait(|_| {}, left).map_err(ctx("wait"))?;
-            }
+            Wait::Listener => match listener.timed_wait(|_| {}, left) {
+                // A signal (a tracer's, for instance) only ends the wait early.
+                Ok(_) | Err(iceoryx2::port::listener::ListenerWaitError::InterruptSignal) => {}
+                Err(e) => bail!("wait: {e:?}"),
+            },
             Wait::Poll => {
                 // Block only if nothing was pending: a take racing with a notifier can leave
                 // the listener "notified" without a datagram, and later notifications then
                 // send none until the next take (see `dptco_shared::ipc`).
-                let take = || listener.try_wait(|_| {}).map_err(ctx("take notifications"));
+                let take = || match listener.try_wait(|_| {}) {
+                    Ok(n) => Ok(n),
+                    Err(iceoryx2::port::listener::ListenerWaitError::InterruptSignal) => Ok(0),
+                    Err(e) => Err(anyhow!("take notifications: {e:?}")),
+                };
                 if take()? == 0 {
                     poll_readable(listener, left)?;
                     take()?;

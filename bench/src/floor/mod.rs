@@ -21,9 +21,12 @@
 //!   logging: what the runtime's transport layer costs on top of iceoryx2.
 //! * [`uds`]: the same processes and pattern over plain Unix domain stream sockets with
 //!   blocking reads, what a user might write instead of iceoryx2.
+//! * [`handoff`]: no exchange at all, only the `N + 1` wake-ups of a round passed along a
+//!   ring of FIFOs: the least any lockstep round of these processes can cost.
 //!
 //! Every wait blocks in the kernel (an iceoryx2 listener or a socket read); nothing spins.
 
+pub mod handoff;
 pub mod iox;
 pub mod links;
 pub mod uds;
@@ -59,6 +62,8 @@ pub enum Transport {
     Links,
     /// Unix domain stream sockets.
     Uds,
+    /// No exchange: one wake-up per process per round along a ring of FIFOs.
+    Handoff,
 }
 
 impl Transport {
@@ -70,6 +75,7 @@ impl Transport {
             Self::IoxPoll => "iox-poll",
             Self::Links => "links",
             Self::Uds => "uds",
+            Self::Handoff => "handoff",
         }
     }
 }
@@ -251,6 +257,7 @@ pub fn run_coordinator(
         Transport::IoxPoll => iox::coordinator::<ipc::Service>(plan, Wait::Poll, &spawn)?,
         Transport::Links => links::coordinator(plan, &spawn)?,
         Transport::Uds => uds::coordinator(plan, &spawn)?,
+        Transport::Handoff => handoff::coordinator(plan, &spawn)?,
     };
     let wall_seconds = wall.as_secs_f64();
     Ok(Outcome {
@@ -276,6 +283,7 @@ pub fn run_agent(transport: Transport, plan: &Plan, index: usize) -> Result<()> 
         Transport::IoxPoll => iox::agent::<ipc::Service>(plan, Wait::Poll, index),
         Transport::Links => links::agent(plan, index),
         Transport::Uds => uds::agent(plan, index),
+        Transport::Handoff => handoff::agent(plan, index),
     }
 }
 
