@@ -10,7 +10,7 @@
 //! never blocks, so no opening order can deadlock. A byte `1` is a round, `0` the stop, which
 //! every agent passes on before it exits.
 
-use super::{Plan, Spawn, WAIT};
+use super::{run_dir, Plan, RunDir, Spawn, WAIT};
 use crate::procs::Memory;
 use anyhow::{bail, Context, Result};
 use std::fs::File;
@@ -22,10 +22,6 @@ use std::time::{Duration, Instant};
 
 const ROUND: u8 = 1;
 const STOP: u8 = 0;
-
-fn fifo_dir(run: &str) -> PathBuf {
-    std::env::temp_dir().join(format!("dptco-rf-{run}"))
-}
 
 /// FIFO read by agent `i` (`i = n`: the coordinator's).
 fn fifo(dir: &Path, i: usize) -> PathBuf {
@@ -66,27 +62,16 @@ fn wait_readable(file: &File, timeout: Duration) -> Result<()> {
     }
 }
 
-/// Removes the FIFO directory when dropped.
-struct DirGuard(PathBuf);
-
-impl Drop for DirGuard {
-    fn drop(&mut self) {
-        let _ = std::fs::remove_dir_all(&self.0);
-    }
-}
-
 /// Coordinator side; returns the wall time of the timed rounds and the agents' memory.
 pub fn coordinator(plan: &Plan, spawn: Spawn) -> Result<(Duration, Vec<Memory>)> {
     let n = plan.n();
-    let dir = fifo_dir(&plan.run);
-    let _ = std::fs::remove_dir_all(&dir);
-    std::fs::create_dir_all(&dir).with_context(|| format!("cannot create {}", dir.display()))?;
-    let _guard = DirGuard(dir.clone());
+    let run_dir = RunDir::create(&plan.run)?;
+    let dir = run_dir.path();
     for i in 0..=n {
-        make_fifo(&fifo(&dir, i))?;
+        make_fifo(&fifo(dir, i))?;
     }
-    let mut first = open(&fifo(&dir, 0))?;
-    let mut back = open(&fifo(&dir, n))?;
+    let mut first = open(&fifo(dir, 0))?;
+    let mut back = open(&fifo(dir, n))?;
     let agents = spawn()?;
     let mut byte = [0u8; 1];
     let mut round = |value: u8| -> Result<u8> {
@@ -112,7 +97,7 @@ pub fn coordinator(plan: &Plan, spawn: Spawn) -> Result<(Duration, Vec<Memory>)>
 
 /// Agent side.
 pub fn agent(plan: &Plan, index: usize) -> Result<()> {
-    let dir = fifo_dir(&plan.run);
+    let dir = run_dir(&plan.run);
     let mut input = open(&fifo(&dir, index))?;
     let mut next = open(&fifo(&dir, index + 1))?;
     let mut byte = [0u8; 1];

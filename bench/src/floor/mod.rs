@@ -44,6 +44,36 @@ use crate::procs::{self, Memory};
 use iceoryx2::service::{ipc, ipc_threadsafe};
 use iox::Wait;
 
+/// The directory of a floor run's sockets or FIFOs, `<tmp>/dptco-rf-<run>`.
+pub fn run_dir(run: &str) -> PathBuf {
+    std::env::temp_dir().join(format!("dptco-rf-{run}"))
+}
+
+/// A floor run's directory, made empty by [`RunDir::create`] and removed when dropped.
+pub struct RunDir(PathBuf);
+
+impl RunDir {
+    /// Creates an empty [`run_dir`] for `run`, removing what a previous run left there.
+    pub fn create(run: &str) -> Result<RunDir> {
+        let dir = run_dir(run);
+        let _ = std::fs::remove_dir_all(&dir);
+        std::fs::create_dir_all(&dir)
+            .with_context(|| format!("cannot create {}", dir.display()))?;
+        Ok(RunDir(dir))
+    }
+
+    /// The directory.
+    pub fn path(&self) -> &Path {
+        &self.0
+    }
+}
+
+impl Drop for RunDir {
+    fn drop(&mut self) {
+        let _ = std::fs::remove_dir_all(&self.0);
+    }
+}
+
 /// Longest a single wait of a floor program may take before it gives up (a peer died).
 pub const WAIT: Duration = Duration::from_secs(30);
 

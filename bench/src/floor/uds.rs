@@ -13,23 +13,18 @@
 //! outgoing stream and writes its report. Messages are fixed-size little-endian records, so
 //! each is one `write` and, in the normal case, one `read`.
 
-use super::{Plan, Spawn, WAIT};
+use super::{run_dir, Plan, RunDir, Spawn, WAIT};
 use crate::procs::Memory;
-use anyhow::{bail, Context, Result};
+use anyhow::{bail, Result};
 use dptco_shared::wire::{Done, DoneKind, Tick, TickKind};
 use std::io::{Read, Write};
 use std::os::unix::net::{UnixListener, UnixStream};
-use std::path::PathBuf;
 use std::time::{Duration, Instant};
 
 const TICK_BYTES: usize = 56;
 const DONE_BYTES: usize = 24;
 /// Round number, stage and sender ahead of the values of an estimate.
 const ESTIMATE_HEADER_BYTES: usize = 16;
-
-fn socket_dir(run: &str) -> PathBuf {
-    std::env::temp_dir().join(format!("dptco-rf-{run}"))
-}
 
 fn encode_tick(t: &Tick) -> [u8; TICK_BYTES] {
     let mut b = [0u8; TICK_BYTES];
@@ -97,15 +92,6 @@ fn done(kind: DoneKind, k: u64, agent: u32) -> Done {
     }
 }
 
-/// Removes the socket directory when dropped.
-struct DirGuard(PathBuf);
-
-impl Drop for DirGuard {
-    fn drop(&mut self) {
-        let _ = std::fs::remove_dir_all(&self.0);
-    }
-}
-
 fn read_done(stream: &mut UnixStream) -> Result<Done> {
     let mut b = [0u8; DONE_BYTES];
     stream.read_exact(&mut b)?;
@@ -115,10 +101,8 @@ fn read_done(stream: &mut UnixStream) -> Result<Done> {
 /// Coordinator side; returns the wall time of the timed rounds and the agents' memory.
 pub fn coordinator(plan: &Plan, spawn: Spawn) -> Result<(Duration, Vec<Memory>)> {
     let n = plan.n();
-    let dir = socket_dir(&plan.run);
-    let _ = std::fs::remove_dir_all(&dir);
-    std::fs::create_dir_all(&dir).with_context(|| format!("cannot create {}", dir.display()))?;
-    let _guard = DirGuard(dir.clone());
+    let run_dir = RunDir::create(&plan.run)?;
+    let dir = run_dir.path();
     let listener = UnixListener::bind(dir.join("c.sock"))?;
     let agents = spawn()?;
     let mut streams: Vec<Option<UnixStream>> = (0..n).map(|_| None).collect();
@@ -170,7 +154,7 @@ pub fn coordinator(plan: &Plan, spawn: Spawn) -> Result<(Duration, Vec<Memory>)>
 
 /// Agent side.
 pub fn agent(plan: &Plan, index: usize) -> Result<()> {
-    let dir = socket_dir(&plan.run);
+    let dir = run_dir(&plan.run);
     let neighbours = &plan.neighbours[index];
     let listener = UnixListener::bind(dir.join(format!("a{index}.sock")))?;
     let mut coordinator = UnixStream::connect(dir.join("c.sock"))?;
