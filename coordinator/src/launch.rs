@@ -231,21 +231,46 @@ struct Children {
     started: std::cell::Cell<usize>,
 }
 
+/// Whether a child takes part in the rounds or only watches them.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Role {
+    /// The coordinator and the agents.
+    Round,
+    /// The recorder.
+    Observer,
+}
+
 impl Children {
-    /// Spawn one child on the core its placement slot gets; its exit status is sent on
-    /// `exits`; a `true` on `kill` kills it.
+    /// Spawn one child; its exit status is sent on `exits`; a `true` on `kill` kills it. A
+    /// [`Role::Round`] child gets the core of its placement slot and the run's scheduling
+    /// policy; a [`Role::Observer`] (the recorder) takes no slot and runs under the normal
+    /// policy on [`placement::observer_cpus`], so that it keeps up with the run.
     fn spawn(
         &self,
         label: String,
         program: &Path,
         args: Vec<OsString>,
         watch: Option<Watch>,
+        role: Role,
     ) -> Result<()> {
         let mut command = Command::new(program);
-        let slot = self.started.replace(self.started.get() + 1);
-        let cpu = self.placement.cpu_for(&self.cpus, slot);
-        placement::prepare_command(command.as_std_mut(), cpu, Some(self.scheduling))
-            .with_context(|| format!("cannot place {label} (cpu {cpu:?}, {})", self.scheduling))?;
+        let (cpus, scheduling) = match role {
+            Role::Round => {
+                let slot = self.started.replace(self.started.get() + 1);
+                let cpus: Vec<usize> = self
+                    .placement
+                    .cpu_for(&self.cpus, slot)
+                    .into_iter()
+                    .collect();
+                (cpus, self.scheduling)
+            }
+            Role::Observer => (
+                placement::observer_cpus(self.placement, &self.cpus),
+                Scheduling::Normal,
+            ),
+        };
+        placement::prepare_command_on(command.as_std_mut(), &cpus, Some(scheduling))
+            .with_context(|| format!("cannot place {label} (cpus {cpus:?}, {scheduling})"))?;
         let mut child = command
             .args(args)
             .stdin(Stdio::null())
@@ -315,6 +340,7 @@ async fn supervise(
         &std::env::current_exe()?,
         coordinator_args,
         Some(watch),
+        Role::Round,
     )?;
     // Agents start once the coordinator has created every service of the run.
     if ready_rx.await.is_err() {
@@ -336,6 +362,7 @@ async fn supervise(
             &std::env::current_exe()?,
             recorder_args,
             Some(watch),
+            Role::Observer,
         )?;
         if attached_rx.await.is_err() {
             let status = exit_rx.recv().await.map(|(_, s)| s);
@@ -349,6 +376,7 @@ async fn supervise(
             agent_bin,
             common(vec!["--id".into(), id.to_string().into()]),
             None,
+            Role::Round,
         )?;
     }
     drop(children);

@@ -170,8 +170,23 @@ pub fn prepare_command(
     cpu: Option<usize>,
     scheduling: Option<Scheduling>,
 ) -> io::Result<()> {
+    let cpus: Vec<usize> = cpu.into_iter().collect();
+    prepare_command_on(command, &cpus, scheduling)
+}
+
+/// Like [`prepare_command`] with a set of cores: the process may run on any of `cpus` (none:
+/// its affinity is left as it is).
+pub fn prepare_command_on(
+    command: &mut std::process::Command,
+    cpus: &[usize],
+    scheduling: Option<Scheduling>,
+) -> io::Result<()> {
     use std::os::unix::process::CommandExt;
-    let set = cpu.map(cpu_set).transpose()?;
+    let set = if cpus.is_empty() {
+        None
+    } else {
+        Some(cpu_set_of(cpus)?)
+    };
     let policy = scheduling.map(Scheduling::policy);
     if set.is_none() && policy.is_none() {
         return Ok(());
@@ -192,6 +207,17 @@ pub fn prepare_command(
     Ok(())
 }
 
+/// The cores for a process that watches a run without taking part in its rounds (the
+/// recorder): under [`Placement::OneCore`] the allowed cores other than the run's, so that it
+/// keeps up without taking the run's core (the run's core when there is no other); under
+/// every other placement all of them. `placement` must be resolved.
+pub fn observer_cpus(placement: Placement, allowed: &[usize]) -> Vec<usize> {
+    match placement {
+        Placement::OneCore | Placement::Auto if allowed.len() > 1 => allowed[1..].to_vec(),
+        _ => allowed.to_vec(),
+    }
+}
+
 fn set_policy(policy: libc::c_int) -> io::Result<()> {
     let param = libc::sched_param { sched_priority: 0 };
     // SAFETY: a valid `sched_param`; pid 0 is the calling thread.
@@ -203,16 +229,22 @@ fn set_policy(policy: libc::c_int) -> io::Result<()> {
 }
 
 fn cpu_set(cpu: usize) -> io::Result<libc::cpu_set_t> {
-    if cpu >= libc::CPU_SETSIZE as usize {
+    cpu_set_of(&[cpu])
+}
+
+fn cpu_set_of(cpus: &[usize]) -> io::Result<libc::cpu_set_t> {
+    if let Some(&cpu) = cpus.iter().find(|&&c| c >= libc::CPU_SETSIZE as usize) {
         return Err(io::Error::new(
             io::ErrorKind::InvalidInput,
             format!("cpu {cpu} is out of range"),
         ));
     }
-    // SAFETY: `cpu_set_t` is plain data and the index was checked above.
+    // SAFETY: `cpu_set_t` is plain data and every index was checked above.
     unsafe {
         let mut set: libc::cpu_set_t = std::mem::zeroed();
-        libc::CPU_SET(cpu, &mut set);
+        for &cpu in cpus {
+            libc::CPU_SET(cpu, &mut set);
+        }
         Ok(set)
     }
 }
@@ -262,6 +294,9 @@ mod tests {
         assert_eq!(Placement::Auto.resolve(6), Placement::OneCore);
         assert_eq!(Placement::Auto.resolve(96), Placement::Spread);
         assert_eq!(Placement::Scheduler.resolve(6), Placement::Scheduler);
+        assert_eq!(observer_cpus(Placement::OneCore, &allowed), vec![1]);
+        assert_eq!(observer_cpus(Placement::OneCore, &[3]), vec![3]);
+        assert_eq!(observer_cpus(Placement::Spread, &allowed), vec![0, 1]);
     }
 
     #[test]
