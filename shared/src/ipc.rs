@@ -1875,58 +1875,24 @@ impl Observer {
                     )
                 };
                 let user = info.user_header.as_ref().map(|t| t.name.as_str());
+                let node = &self.node;
                 let feed = if !payload.slice && payload.name == tick {
-                    let f = self
-                        .node
-                        .service_builder(service)
-                        .publish_subscribe::<Tick>()
-                        .open()
-                        .map_err(|e| open_error(&e))?;
-                    let s = f
-                        .subscriber_builder()
-                        .buffer_size(OBSERVER_BUFFER)
-                        .create()
-                        .map_err(|e| port_error(&name, "observer subscriber", e))?;
+                    let (f, s) = observer_feed::<Tick>(node, service, &name)?;
                     Some(Feed::Tick(f, s))
                 } else if !payload.slice && payload.name == done {
-                    let f = self
-                        .node
-                        .service_builder(service)
-                        .publish_subscribe::<Done>()
-                        .open()
-                        .map_err(|e| open_error(&e))?;
-                    let s = f
-                        .subscriber_builder()
-                        .buffer_size(OBSERVER_BUFFER)
-                        .create()
-                        .map_err(|e| port_error(&name, "observer subscriber", e))?;
+                    let (f, s) = observer_feed::<Done>(node, service, &name)?;
                     Some(Feed::Done(f, s))
                 } else if payload.slice && user == Some(header) {
-                    let f = self
-                        .node
+                    let factory = node
                         .service_builder(service)
                         .publish_subscribe::<[f64]>()
                         .user_header::<EstimateHeader>()
                         .open()
                         .map_err(|e| open_error(&e))?;
-                    let s = f
-                        .subscriber_builder()
-                        .buffer_size(OBSERVER_BUFFER)
-                        .create()
-                        .map_err(|e| port_error(&name, "observer subscriber", e))?;
+                    let (f, s) = observer_subscriber(factory, &name)?;
                     Some(Feed::Estimate(f, s))
                 } else if !payload.slice && payload.name == key {
-                    let f = self
-                        .node
-                        .service_builder(service)
-                        .publish_subscribe::<PublicKey>()
-                        .open()
-                        .map_err(|e| open_error(&e))?;
-                    let s = f
-                        .subscriber_builder()
-                        .buffer_size(OBSERVER_BUFFER)
-                        .create()
-                        .map_err(|e| port_error(&name, "observer subscriber", e))?;
+                    let (f, s) = observer_feed::<PublicKey>(node, service, &name)?;
                     Some(Feed::Key(f, s))
                 } else {
                     None
@@ -2168,6 +2134,40 @@ impl Observer {
         })?;
         Ok(nodes)
     }
+}
+
+/// A pub/sub service the observer opened and its subscriber on it.
+type ObserverPort<P, H> = (PubSubService<Svc, P, H>, Subscriber<Svc, P, H>);
+
+/// Opens `service` as a pub/sub service of the single-value payload `P` and creates the
+/// observer's subscriber on it (`name` is the service's name, for errors).
+fn observer_feed<P: Debug + ZeroCopySend>(
+    node: &Node<Svc>,
+    service: &ServiceName,
+    name: &str,
+) -> Result<ObserverPort<P, ()>, IpcError> {
+    let factory = node
+        .service_builder(service)
+        .publish_subscribe::<P>()
+        .open()
+        .map_err(|e| IpcError::OpenService {
+            service: name.to_owned(),
+            reason: format!("{e:?}"),
+        })?;
+    observer_subscriber(factory, name)
+}
+
+/// The observer's subscriber on a pub/sub service it opened.
+fn observer_subscriber<P: Debug + IceoryxSend + ?Sized, H: Debug + ZeroCopySend>(
+    factory: PubSubService<Svc, P, H>,
+    name: &str,
+) -> Result<ObserverPort<P, H>, IpcError> {
+    let subscriber = factory
+        .subscriber_builder()
+        .buffer_size(OBSERVER_BUFFER)
+        .create()
+        .map_err(|e| port_error(name, "observer subscriber", e))?;
+    Ok((factory, subscriber))
 }
 
 /// Appends the publishers and subscribers of a pub/sub service to `out`.

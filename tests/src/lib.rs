@@ -93,6 +93,16 @@ pub fn simulate(scenario: &Path, out: &Path, extra: &[&str]) {
 
 /// `coordinator launch` of a scenario into `out`, with a run id and extra flags.
 pub fn launch(scenario: &Path, out: &Path, run: &str, extra: &[&str]) -> Output {
+    coordinator(&launch_args(scenario, out, run, extra))
+}
+
+/// `launch --scenario .. --out .. --run .. extra..`.
+fn launch_args<'a>(
+    scenario: &'a Path,
+    out: &'a Path,
+    run: &'a str,
+    extra: &[&'a str],
+) -> Vec<&'a str> {
     let mut args = vec![
         "launch",
         "--scenario",
@@ -103,23 +113,13 @@ pub fn launch(scenario: &Path, out: &Path, run: &str, extra: &[&str]) -> Output 
         run,
     ];
     args.extend_from_slice(extra);
-    coordinator(&args)
+    args
 }
 
 /// Start `coordinator launch` without waiting.
 pub fn spawn_launch(scenario: &Path, out: &Path, run: &str, extra: &[&str]) -> Child {
-    let mut args = vec![
-        "launch",
-        "--scenario",
-        scenario.to_str().unwrap(),
-        "--out",
-        out.to_str().unwrap(),
-        "--run",
-        run,
-    ];
-    args.extend_from_slice(extra);
     Command::new(bin("coordinator"))
-        .args(&args)
+        .args(launch_args(scenario, out, run, extra))
         .stdin(Stdio::null())
         .stdout(Stdio::piped())
         .stderr(Stdio::piped())
