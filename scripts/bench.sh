@@ -4,7 +4,7 @@
 # the tables. BENCHMARKS.md explains each figure.
 #
 # Usage: scripts/bench.sh [--quick] [--reps N] [--only round,scaling,accuracy,profile]
-#   --quick   a short version (three repetitions, fewer configurations): a few minutes
+#   --quick   a short version (three repetitions, fewer configurations): about 8 minutes
 #   --only    re-run some sections and keep the others of an existing bench/results.json
 # Other work on the machine distorts the figures: a measurement during which other processes
 # used more than 15% of the CPU is repeated, and flagged in the results if it stays busy.
