@@ -308,6 +308,11 @@ async fn supervise(
     console: &Console,
     log_format: LogFormat,
 ) -> Result<()> {
+    // Handlers first: a SIGINT or SIGTERM that arrives while the processes start must stop
+    // them, not end this process with the run left behind.
+    use tokio::signal::unix::{signal, SignalKind};
+    let mut interrupt = signal(SignalKind::interrupt()).context("cannot handle SIGINT")?;
+    let mut terminate = signal(SignalKind::terminate()).context("cannot handle SIGTERM")?;
     let (exit_tx, mut exit_rx) = mpsc::unbounded_channel();
     let (kill_tx, kill_rx) = watch::channel(false);
     let children = Children {
@@ -387,8 +392,6 @@ async fn supervise(
     );
     let mut first_failure: Option<String> = None;
     let mut kill_deadline: Option<tokio::time::Instant> = None;
-    let ctrl_c = tokio::signal::ctrl_c();
-    tokio::pin!(ctrl_c);
     loop {
         tokio::select! {
             exit = exit_rx.recv() => {
@@ -408,9 +411,14 @@ async fn supervise(
                 let _ = kill_tx.send(true);
                 kill_deadline = None;
             }
-            _ = &mut ctrl_c, if first_failure.is_none() => {
+            _ = interrupt.recv(), if first_failure.is_none() => {
                 console.line("interrupted: stopping every process of the run");
                 first_failure = Some("interrupted".into());
+                let _ = kill_tx.send(true);
+            }
+            _ = terminate.recv(), if first_failure.is_none() => {
+                console.line("terminated: stopping every process of the run");
+                first_failure = Some("terminated".into());
                 let _ = kill_tx.send(true);
             }
         }
