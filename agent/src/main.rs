@@ -122,7 +122,6 @@ fn run(cli: &Cli, setup: Setup) -> Result<()> {
     let mut first_row_written = !masked;
     if first_row_written {
         writer.write(engine.last_row())?;
-        writer.flush()?;
     }
 
     let options = LinkOptions {
@@ -172,11 +171,10 @@ fn run(cli: &Cli, setup: Setup) -> Result<()> {
         }
         if !first_row_written {
             writer.write(engine.last_row())?;
-            writer.flush()?;
             first_row_written = true;
         }
         if tick.kind() == Some(TickKind::Stop) {
-            writer.flush()?;
+            writer.finish()?;
             tracing::info!(
                 agent = engine.id(),
                 ticks = tick.k,
@@ -192,7 +190,7 @@ fn run(cli: &Cli, setup: Setup) -> Result<()> {
                 writer.write(&row)?;
             }
             Err(e) => {
-                let _ = writer.flush();
+                let _ = writer.finish();
                 link.report_done(tick.k, tick.stage, status_of(&e))?;
                 anyhow::bail!(
                     "tick {} stage {}: {e}; last finite state at t = {}",

@@ -13,7 +13,7 @@ use crate::record::RECORDER_ATTACHED;
 use anyhow::{bail, Context, Result};
 use dptco_shared::args::LogFormat;
 use dptco_shared::ipc;
-use dptco_shared::output::RunRecord;
+use dptco_shared::output::{self, RunRecord};
 use dptco_shared::placement::{self, Placement, Scheduling};
 use dptco_shared::scenario::Scenario;
 use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
@@ -58,6 +58,16 @@ pub fn run(args: &LaunchArgs, log_format: LogFormat) -> Result<()> {
     // Every process of the run has exited: remove what is left of the run's iceoryx2 domain.
     if let Err(e) = ipc::cleanup_run(&run_id) {
         tracing::warn!("cleanup of run {run_id} failed: {e}");
+    }
+    // An agent that was killed leaves its trajectory with a zero tail: cut it.
+    for &id in scenario.topology.agents() {
+        let path = args.out.join(output::csv_name(id));
+        match output::trim_zero_tail(&path) {
+            Ok(true) => tracing::info!("trimmed the unfinished end of {}", path.display()),
+            Ok(false) => {}
+            Err(e) if e.kind() == std::io::ErrorKind::NotFound => {}
+            Err(e) => tracing::warn!("cannot check {}: {e}", path.display()),
+        }
     }
     if let Err(e) = supervised {
         // Complete the summary as far as the trajectories go: it records the failing agent,

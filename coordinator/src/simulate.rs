@@ -45,7 +45,7 @@ pub fn run(args: &SimulateArgs) -> Result<()> {
         return Err(e).context("cannot write a trajectory file");
     }
     for w in writers.iter_mut().flatten() {
-        w.flush()?;
+        w.finish()?;
     }
     let wall_seconds = started.elapsed().as_secs_f64();
     let outcomes: Vec<AgentOutcome> = privates

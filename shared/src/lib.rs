@@ -4,11 +4,13 @@
 //! The engine modules ([`gains`], [`clock`], [`objective`], [`generator`], [`plant`],
 //! [`controller`], [`tracking`], [`stiff`], [`engine`], [`simulate`], [`solver`],
 //! [`conditions`]) are pure state updates: no I/O, no IPC, testable alone. [`topology`],
-//! [`scenario`] and [`output`] read and write files. [`wire`] holds every type that crosses
+//! [`scenario`] and [`output`] read and write files ([`append_file`]: appends through a shared
+//! mapping). [`wire`] holds every type that crosses
 //! process boundaries and [`ipc`] the iceoryx2 glue; the engine never touches either.
 //! [`privacy`] derives the masks of the masked privacy mode; [`attack`] is what an observer
 //! of a [`recording`] can reconstruct from it.
 
+pub mod append_file;
 pub mod args;
 pub mod attack;
 pub mod clock;

@@ -4,16 +4,18 @@
 //! agents, then the agent's private generator multiplier `p1..pm` and its plant states
 //! `x2_1..x2_n, .., xm_1..xm_n` (block `x1` is `y`). Numbers are written in Rust's shortest
 //! round-trip form, so reading a file back gives the exact `f64` values (the equivalence
-//! tests rely on it). Each row is written whole with one `write`, so a stopped run leaves
-//! every completed tick and no partial line.
+//! tests rely on it). Rows are copied into a shared mapping of the file ([`TrajectoryWriter`]),
+//! so a killed agent's file keeps every completed tick; the zero tail it leaves is cut by
+//! [`trim_zero_tail`], and [`Trajectory::read`] ignores it.
 
+pub use crate::append_file::trim_zero_tail;
+use crate::append_file::AppendFile;
 use crate::conditions;
 use crate::engine::Row;
 use crate::scenario::{PrivateSpec, PublicSpec, Scenario};
 use crate::solver;
 use serde::{Deserialize, Serialize};
-use std::fs::File;
-use std::io::{BufRead, BufReader, Write};
+use std::io::Write;
 use std::path::{Path, PathBuf};
 
 /// File name of agent `id`'s trajectory.
@@ -65,9 +67,12 @@ fn push_csv_line(row: &Row, out: &mut String) {
     }
 }
 
-/// Writes one agent's trajectory file row by row.
+/// Writes one agent's trajectory file row by row, through an [`AppendFile`]: a row costs no
+/// system call and is in the file (in the page cache) as soon as [`TrajectoryWriter::write`]
+/// returns, so a killed agent's file keeps every completed row; [`trim_zero_tail`] then cuts
+/// the zero tail the kill leaves.
 pub struct TrajectoryWriter {
-    file: File,
+    file: AppendFile,
     path: PathBuf,
     /// The line being written, reused from row to row.
     line: String,
@@ -77,10 +82,16 @@ impl TrajectoryWriter {
     /// Create `dir/agent-<id>.csv` and write the header for rows shaped like `first`.
     pub fn create(dir: &Path, id: u32, first: &Row) -> std::io::Result<Self> {
         let path = dir.join(csv_name(id));
-        let mut file = File::create(&path)?;
-        writeln!(file, "{}", csv_header(first))?;
+        let mut file = std::fs::OpenOptions::new()
+            .read(true)
+            .write(true)
+            .create(true)
+            .truncate(true)
+            .open(&path)?;
+        let header = format!("{}\n", csv_header(first));
+        file.write_all(header.as_bytes())?;
         Ok(TrajectoryWriter {
-            file,
+            file: AppendFile::new(file, header.len() as u64),
             path,
             line: String::new(),
         })
@@ -91,12 +102,13 @@ impl TrajectoryWriter {
         self.line.clear();
         push_csv_line(row, &mut self.line);
         self.line.push('\n');
-        self.file.write_all(self.line.as_bytes())
+        self.file.append(self.line.as_bytes())
     }
 
-    /// Flush to the operating system.
-    pub fn flush(&mut self) -> std::io::Result<()> {
-        self.file.flush()
+    /// Ends the file: cuts it to its rows. Dropping the writer does the same, without the
+    /// error; later writes fail.
+    pub fn finish(&mut self) -> std::io::Result<()> {
+        self.file.finish()
     }
 
     /// The file's path.
@@ -116,17 +128,27 @@ pub struct Trajectory {
 
 impl Trajectory {
     /// Read a trajectory CSV.
+    /// The zero tail of a file whose writer was killed (or is still writing) and the
+    /// incomplete line before it are ignored ([`TrajectoryWriter`]).
     pub fn read(path: &Path) -> Result<Trajectory, String> {
-        let f = File::open(path).map_err(|e| format!("{}: cannot read: {e}", path.display()))?;
-        let mut lines = BufReader::new(f).lines();
+        let bytes =
+            std::fs::read(path).map_err(|e| format!("{}: cannot read: {e}", path.display()))?;
+        let whole = match bytes.iter().position(|&b| b == 0) {
+            Some(zero) => bytes[..zero]
+                .iter()
+                .rposition(|&b| b == b'\n')
+                .map_or(0, |i| i + 1),
+            None => bytes.len(),
+        };
+        let text = std::str::from_utf8(&bytes[..whole])
+            .map_err(|e| format!("{}: not UTF-8: {e}", path.display()))?;
+        let mut lines = text.lines();
         let header = lines
             .next()
-            .ok_or_else(|| format!("{}: empty file", path.display()))?
-            .map_err(|e| e.to_string())?;
+            .ok_or_else(|| format!("{}: empty file", path.display()))?;
         let columns: Vec<String> = header.split(',').map(str::to_string).collect();
         let mut rows = Vec::new();
         for (n, line) in lines.enumerate() {
-            let line = line.map_err(|e| e.to_string())?;
             let vals: Result<Vec<f64>, _> = line.split(',').map(str::parse::<f64>).collect();
             let vals = vals.map_err(|e| format!("{}: line {}: {e}", path.display(), n + 2))?;
             if vals.len() != columns.len() {

@@ -212,9 +212,17 @@ pub fn wait_until(limit: Duration, mut cond: impl FnMut() -> bool) -> bool {
 }
 
 /// Number of data rows in agent `id`'s trajectory file (0 if it does not exist yet).
+/// Only whole lines count: a running agent's file ends in the zero tail of its mapped window.
 pub fn rows_written(out: &Path, id: u32) -> usize {
-    std::fs::read_to_string(out.join(format!("agent-{id}.csv")))
-        .map(|t| t.lines().count().saturating_sub(1))
+    std::fs::read(out.join(format!("agent-{id}.csv")))
+        .map(|b| {
+            let end = b.iter().position(|&c| c == 0).unwrap_or(b.len());
+            b[..end]
+                .iter()
+                .filter(|&&c| c == b'\n')
+                .count()
+                .saturating_sub(1)
+        })
         .unwrap_or(0)
 }
 
