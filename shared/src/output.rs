@@ -97,18 +97,22 @@ impl TrajectoryWriter {
         })
     }
 
-    /// Append one whole row.
+    /// Append one whole row. An error names the file (a full disk, for instance).
     pub fn write(&mut self, row: &Row) -> std::io::Result<()> {
         self.line.clear();
         push_csv_line(row, &mut self.line);
         self.line.push('\n');
-        self.file.append(self.line.as_bytes())
+        self.file
+            .append(self.line.as_bytes())
+            .map_err(|e| std::io::Error::new(e.kind(), format!("{}: {e}", self.path.display())))
     }
 
     /// Ends the file: cuts it to its rows. Dropping the writer does the same, without the
     /// error; later writes fail.
     pub fn finish(&mut self) -> std::io::Result<()> {
-        self.file.finish()
+        self.file
+            .finish()
+            .map_err(|e| std::io::Error::new(e.kind(), format!("{}: {e}", self.path.display())))
     }
 
     /// The file's path.
