@@ -90,9 +90,10 @@ fn load_summary(samples: &[&Sample], ctx: &Ctx) -> Value {
 /// The targets of the issue, evaluated on the figures.
 fn checks(results: &Value, default: Setup) -> Value {
     let mut out = Vec::new();
+    let default = default.resolve(6);
     let placement = results["round"]["placements"].as_array().and_then(|a| {
         a.iter().find(|p| {
-            p["placement"] == default.placement.resolve(6).name()
+            p["placement"] == default.placement.name()
                 && p["scheduling"] == default.scheduling.name()
         })
     });
@@ -209,13 +210,7 @@ fn run(cli: Cli) -> Result<()> {
     };
     if selected.contains(&"round") {
         let f = round::run(&ctx)?;
-        tables += &report::round(
-            &f,
-            Setup {
-                placement: default.placement.resolve(6),
-                scheduling: default.scheduling,
-            },
-        );
+        tables += &report::round(&f, default.resolve(6));
         all.extend(f.samples.iter().cloned());
         results["round"] = serde_json::to_value(&f)?;
         save(&mut results, "round", &f.samples)?;

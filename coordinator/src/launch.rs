@@ -279,7 +279,7 @@ impl Children {
                 Scheduling::Normal,
             ),
         };
-        placement::prepare_command_on(command.as_std_mut(), &cpus, Some(scheduling))
+        placement::prepare_command(command.as_std_mut(), &cpus, Some(scheduling))
             .with_context(|| format!("cannot place {label} (cpus {cpus:?}, {scheduling})"))?;
         let mut child = command
             .args(args)
@@ -306,6 +306,37 @@ impl Children {
             };
             let _ = exits.send((label, status));
         });
+        Ok(())
+    }
+
+    /// Spawns `label`, a copy of this executable, and waits until it prints `marker`; fails
+    /// if it exits first, saying it stopped before `what`.
+    async fn spawn_announced(
+        &self,
+        label: &str,
+        args: Vec<OsString>,
+        (marker, horizon): (&'static str, (f64, f64)),
+        role: Role,
+        exit_rx: &mut mpsc::UnboundedReceiver<Exit>,
+        what: &str,
+    ) -> Result<()> {
+        let (ready_tx, ready_rx) = oneshot::channel();
+        let watch = Watch {
+            marker,
+            ready: Some(ready_tx),
+            horizon,
+        };
+        self.spawn(
+            label.to_owned(),
+            &std::env::current_exe()?,
+            args,
+            Some(watch),
+            role,
+        )?;
+        if ready_rx.await.is_err() {
+            let status = exit_rx.recv().await.map(|(_, s)| s);
+            bail!("the {label} stopped before {what} ({status:?})");
+        }
         Ok(())
     }
 }
@@ -342,47 +373,34 @@ async fn supervise(
         a.extend(extra);
         a
     };
-    let (ready_tx, ready_rx) = oneshot::channel();
+    let horizon = (scenario.spec.big_t, scenario.spec.t0);
     let mut coordinator_args: Vec<OsString> = vec!["run".into()];
     coordinator_args.extend(common(vec![]));
-    let watch = Watch {
-        marker: SERVICES_READY,
-        ready: Some(ready_tx),
-        horizon: (scenario.spec.big_t, scenario.spec.t0),
-    };
-    children.spawn(
-        "coordinator".into(),
-        &std::env::current_exe()?,
-        coordinator_args,
-        Some(watch),
-        Role::Round,
-    )?;
     // Agents start once the coordinator has created every service of the run.
-    if ready_rx.await.is_err() {
-        let status = exit_rx.recv().await.map(|(_, s)| s);
-        bail!("the coordinator stopped before creating the run's services ({status:?})");
-    }
+    children
+        .spawn_announced(
+            "coordinator",
+            coordinator_args,
+            (SERVICES_READY, horizon),
+            Role::Round,
+            &mut exit_rx,
+            "creating the run's services",
+        )
+        .await?;
     if args.record {
         // The recorder attaches to every service before any sample is sent.
-        let (attached_tx, attached_rx) = oneshot::channel();
         let mut recorder_args: Vec<OsString> = vec!["record".into()];
         recorder_args.extend(common(vec![]));
-        let watch = Watch {
-            marker: RECORDER_ATTACHED,
-            ready: Some(attached_tx),
-            horizon: (scenario.spec.big_t, scenario.spec.t0),
-        };
-        children.spawn(
-            "recorder".into(),
-            &std::env::current_exe()?,
-            recorder_args,
-            Some(watch),
-            Role::Observer,
-        )?;
-        if attached_rx.await.is_err() {
-            let status = exit_rx.recv().await.map(|(_, s)| s);
-            bail!("the recorder stopped before attaching to the run ({status:?})");
-        }
+        children
+            .spawn_announced(
+                "recorder",
+                recorder_args,
+                (RECORDER_ATTACHED, horizon),
+                Role::Observer,
+                &mut exit_rx,
+                "attaching to the run",
+            )
+            .await?;
     }
     let agents = scenario.topology.agents().to_vec();
     for &id in &agents {

@@ -71,16 +71,6 @@ impl AppendFile {
         Ok(())
     }
 
-    /// Bytes of contents so far.
-    pub fn len(&self) -> u64 {
-        self.len
-    }
-
-    /// Whether nothing has been written.
-    pub fn is_empty(&self) -> bool {
-        self.len == 0
-    }
-
     /// Unmaps the window and cuts the file to its contents. Later appends fail.
     pub fn finish(&mut self) -> io::Result<()> {
         if self.finished {
@@ -157,18 +147,31 @@ fn page_size() -> usize {
 /// file changed. A file without a zero tail is left as it is.
 pub fn trim_zero_tail(path: &Path) -> io::Result<bool> {
     let bytes = std::fs::read(path)?;
-    let Some(first_zero) = bytes.iter().position(|&b| b == 0) else {
+    let keep = whole_lines(&bytes).len();
+    if keep == bytes.len() {
         return Ok(false);
-    };
-    let keep = bytes[..first_zero]
-        .iter()
-        .rposition(|&b| b == b'\n')
-        .map_or(0, |i| i + 1);
+    }
     std::fs::OpenOptions::new()
         .write(true)
         .open(path)?
         .set_len(keep as u64)?;
     Ok(true)
+}
+
+/// The contents of a file of lines written by an [`AppendFile`], as far as they are whole:
+/// everything before a zero tail, less the incomplete line in front of it. A file without a
+/// zero tail is returned whole.
+pub fn whole_lines(bytes: &[u8]) -> &[u8] {
+    match bytes.iter().position(|&b| b == 0) {
+        Some(zero) => {
+            let keep = bytes[..zero]
+                .iter()
+                .rposition(|&b| b == b'\n')
+                .map_or(0, |i| i + 1);
+            &bytes[..keep]
+        }
+        None => bytes,
+    }
 }
 
 #[cfg(test)]

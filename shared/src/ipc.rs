@@ -657,6 +657,21 @@ fn wait_on(listener: &Listener<Svc>, service: &str, timeout: Duration) -> Result
     if take()? > 0 {
         return Ok(peer_dead);
     }
+    poll_listener(listener, timeout).map_err(|e| receive_error(format!("ppoll: {e}")))?;
+    take()?;
+    Ok(peer_dead)
+}
+
+/// Blocks until `listener`'s socket is readable or `timeout` passes; a signal (`EINTR`) ends
+/// the wait early without an error. Only safe to call after a take that found nothing (see
+/// [`wait_on`]).
+pub fn poll_listener<S: iceoryx2::service::Service>(
+    listener: &Listener<S>,
+    timeout: Duration,
+) -> std::io::Result<()>
+where
+    Listener<S>: FileDescriptorBased,
+{
     // SAFETY: the descriptor belongs to `listener`, which outlives this call.
     let fd = unsafe { listener.file_descriptor().native_handle() };
     let mut pollfd = libc::pollfd {
@@ -672,11 +687,10 @@ fn wait_on(listener: &Listener<Svc>, service: &str, timeout: Duration) -> Result
     if unsafe { libc::ppoll(&mut pollfd, 1, &timeout, std::ptr::null()) } < 0 {
         let e = std::io::Error::last_os_error();
         if e.kind() != std::io::ErrorKind::Interrupted {
-            return Err(receive_error(format!("ppoll: {e}")));
+            return Err(e);
         }
     }
-    take()?;
-    Ok(peer_dead)
+    Ok(())
 }
 
 /// The coordinator's end of a run: owns every service, broadcasts ticks and collects reports.

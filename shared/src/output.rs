@@ -8,8 +8,8 @@
 //! so a killed agent's file keeps every completed tick; the zero tail it leaves is cut by
 //! [`trim_zero_tail`], and [`Trajectory::read`] ignores it.
 
-pub use crate::append_file::trim_zero_tail;
 use crate::append_file::AppendFile;
+pub use crate::append_file::{trim_zero_tail, whole_lines};
 use crate::conditions;
 use crate::engine::Row;
 use crate::scenario::{PrivateSpec, PublicSpec, Scenario};
@@ -137,14 +137,7 @@ impl Trajectory {
     pub fn read(path: &Path) -> Result<Trajectory, String> {
         let bytes =
             std::fs::read(path).map_err(|e| format!("{}: cannot read: {e}", path.display()))?;
-        let whole = match bytes.iter().position(|&b| b == 0) {
-            Some(zero) => bytes[..zero]
-                .iter()
-                .rposition(|&b| b == b'\n')
-                .map_or(0, |i| i + 1),
-            None => bytes.len(),
-        };
-        let text = std::str::from_utf8(&bytes[..whole])
+        let text = std::str::from_utf8(whole_lines(&bytes))
             .map_err(|e| format!("{}: not UTF-8: {e}", path.display()))?;
         let mut lines = text.lines();
         let header = lines

@@ -149,7 +149,7 @@ impl std::fmt::Display for Scheduling {
 
 /// Pins the calling process to `cpu`.
 pub fn pin_self(cpu: usize) -> io::Result<()> {
-    set_affinity(cpu_set(cpu)?)
+    set_affinity(cpu_set_of(&[cpu])?)
 }
 
 /// Gives the calling process the scheduling policy `scheduling`.
@@ -157,26 +157,10 @@ pub fn schedule_self(scheduling: Scheduling) -> io::Result<()> {
     set_policy(scheduling.policy())
 }
 
-/// Makes the process that `command` starts run on `cpu` only: the affinity is set between
-/// `fork` and `exec`, so the child runs its first instruction already on its core.
-pub fn pin_command(command: &mut std::process::Command, cpu: usize) -> io::Result<()> {
-    prepare_command(command, Some(cpu), None)
-}
-
-/// Makes the process that `command` starts run on `cpu` (if given) with the scheduling policy
-/// `scheduling` (if given), both set between `fork` and `exec`.
+/// Makes the process that `command` starts run on `cpus` (none: its affinity is left as it
+/// is) with the scheduling policy `scheduling` (if given), both set between `fork` and
+/// `exec`, so the child runs its first instruction already where and how it should.
 pub fn prepare_command(
-    command: &mut std::process::Command,
-    cpu: Option<usize>,
-    scheduling: Option<Scheduling>,
-) -> io::Result<()> {
-    let cpus: Vec<usize> = cpu.into_iter().collect();
-    prepare_command_on(command, &cpus, scheduling)
-}
-
-/// Like [`prepare_command`] with a set of cores: the process may run on any of `cpus` (none:
-/// its affinity is left as it is).
-pub fn prepare_command_on(
     command: &mut std::process::Command,
     cpus: &[usize],
     scheduling: Option<Scheduling>,
@@ -228,10 +212,6 @@ fn set_policy(policy: libc::c_int) -> io::Result<()> {
     }
 }
 
-fn cpu_set(cpu: usize) -> io::Result<libc::cpu_set_t> {
-    cpu_set_of(&[cpu])
-}
-
 fn cpu_set_of(cpus: &[usize]) -> io::Result<libc::cpu_set_t> {
     if let Some(&cpu) = cpus.iter().find(|&&c| c >= libc::CPU_SETSIZE as usize) {
         return Err(io::Error::new(
@@ -269,7 +249,7 @@ mod tests {
             // `cat /proc/self/stat` prints the child's own status; field 41 is its policy.
             let mut command = std::process::Command::new("cat");
             command.arg("/proc/self/stat");
-            prepare_command(&mut command, None, Some(scheduling)).unwrap();
+            prepare_command(&mut command, &[], Some(scheduling)).unwrap();
             let out = command.output().unwrap();
             let text = String::from_utf8_lossy(&out.stdout);
             let after_name = text.rsplit_once(')').unwrap().1;
@@ -313,7 +293,7 @@ mod tests {
         let cpu = *allowed_cpus().unwrap().last().unwrap();
         let mut command = std::process::Command::new("sh");
         command.args(["-c", "grep Cpus_allowed_list /proc/self/status"]);
-        pin_command(&mut command, cpu).unwrap();
+        prepare_command(&mut command, &[cpu], None).unwrap();
         let out = command.output().unwrap();
         let text = String::from_utf8_lossy(&out.stdout);
         assert!(text.trim().ends_with(&format!("\t{cpu}")), "{text}");

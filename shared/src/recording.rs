@@ -217,13 +217,9 @@ impl Recording {
                 varpi,
             } = r
             {
-                let id = self
-                    .header
-                    .agent_ids
-                    .get(*agent as usize)
-                    .copied()
-                    .unwrap_or(u32::MAX);
-                out.entry(id).or_default().push((*k, *stage, varpi.clone()));
+                out.entry(self.agent_id(*agent))
+                    .or_default()
+                    .push((*k, *stage, varpi.clone()));
             }
         }
         for rows in out.values_mut() {
@@ -232,18 +228,21 @@ impl Recording {
         out
     }
 
+    /// The id of the agent with topology index `index` (`u32::MAX` if the header has none).
+    fn agent_id(&self, index: u32) -> u32 {
+        self.header
+            .agent_ids
+            .get(index as usize)
+            .copied()
+            .unwrap_or(u32::MAX)
+    }
+
     /// Every public key of the recording (masked mode), keyed by agent id, in file order.
     pub fn public_keys(&self) -> BTreeMap<u32, Vec<[u8; 32]>> {
         let mut out: BTreeMap<u32, Vec<[u8; 32]>> = BTreeMap::new();
         for r in &self.records {
             if let WireRecord::PublicKey { agent, key } = r {
-                let id = self
-                    .header
-                    .agent_ids
-                    .get(*agent as usize)
-                    .copied()
-                    .unwrap_or(u32::MAX);
-                out.entry(id).or_default().push(*key);
+                out.entry(self.agent_id(*agent)).or_default().push(*key);
             }
         }
         out

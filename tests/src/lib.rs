@@ -216,8 +216,8 @@ pub fn wait_until(limit: Duration, mut cond: impl FnMut() -> bool) -> bool {
 pub fn rows_written(out: &Path, id: u32) -> usize {
     std::fs::read(out.join(format!("agent-{id}.csv")))
         .map(|b| {
-            let end = b.iter().position(|&c| c == 0).unwrap_or(b.len());
-            b[..end]
+            let lines = dptco_shared::output::whole_lines(&b);
+            lines
                 .iter()
                 .filter(|&&c| c == b'\n')
                 .count()

@@ -19,6 +19,7 @@
 use dptco_shared::ipc;
 use dptco_shared::wire::{Done, EstimateHeader, Tick};
 use dptco_tests::*;
+use iceoryx2::port::publisher::Publisher;
 use iceoryx2::prelude::*;
 use serde_json::Value;
 use std::io::Read;
@@ -614,6 +615,20 @@ fn foreign_publisher_refusal<P>(
     }
 }
 
+/// Opens a pub/sub service of single `T` values and tries to add a publisher to it.
+fn single_value_publisher<T: std::fmt::Debug + ZeroCopySend>(
+    node: &Node<dptco_shared::ipc::Svc>,
+    service: &ServiceName,
+) -> Result<Publisher<dptco_shared::ipc::Svc, T, ()>, Box<dyn std::fmt::Debug>> {
+    node.service_builder(service)
+        .publish_subscribe::<T>()
+        .open()
+        .expect("a foreign process may open the service")
+        .publisher_builder()
+        .create()
+        .map_err(|e| Box::new(e) as Box<dyn std::fmt::Debug>)
+}
+
 /// A foreign process (here: this test, with the run's own iceoryx2 configuration) tries to
 /// publish on agent 1's `varpi` service, on the clock and on the done service during a run:
 /// each is refused, because each service admits exactly its own publishers; the refusal is
@@ -658,28 +673,16 @@ fn foreign_publishers_on_varpi_and_clock_are_refused_and_the_run_is_unaffected()
                 .create()
                 .map_err(|e| Box::new(e) as Box<dyn std::fmt::Debug>)
         });
-        let clock = foreign_publisher_refusal(&node, &format!("dptco/{run}/clock"), |n, s| {
-            let service = n
-                .service_builder(s)
-                .publish_subscribe::<Tick>()
-                .open()
-                .expect("a foreign process may open the service");
-            service
-                .publisher_builder()
-                .create()
-                .map_err(|e| Box::new(e) as Box<dyn std::fmt::Debug>)
-        });
-        let done = foreign_publisher_refusal(&node, &format!("dptco/{run}/done"), |n, s| {
-            let service = n
-                .service_builder(s)
-                .publish_subscribe::<Done>()
-                .open()
-                .expect("a foreign process may open the service");
-            service
-                .publisher_builder()
-                .create()
-                .map_err(|e| Box::new(e) as Box<dyn std::fmt::Debug>)
-        });
+        let clock = foreign_publisher_refusal(
+            &node,
+            &format!("dptco/{run}/clock"),
+            single_value_publisher::<Tick>,
+        );
+        let done = foreign_publisher_refusal(
+            &node,
+            &format!("dptco/{run}/done"),
+            single_value_publisher::<Done>,
+        );
         for e in [&varpi, &clock, &done] {
             assert!(e.contains("ExceedsMaxSupportedPublishers"), "{e}");
         }

@@ -378,6 +378,14 @@ pub struct Setup {
 }
 
 impl Setup {
+    /// The setup a run of `agents` agents gets ([`Placement::resolve`]).
+    pub fn resolve(self, agents: usize) -> Setup {
+        Setup {
+            placement: self.placement.resolve(agents),
+            ..self
+        }
+    }
+
     /// `<placement>/<scheduling>`, e.g. `one-core/batch`.
     pub fn name(self) -> String {
         format!("{}/{}", self.placement, self.scheduling)

@@ -167,10 +167,7 @@ pub fn run(ctx: &Ctx) -> Result<RoundFigures> {
         launch("runtime-ex1", &ex1),
     ];
     let setups = setups();
-    let default = Setup {
-        placement: ctx.placement.resolve(6),
-        scheduling: ctx.scheduling,
-    };
+    let default = ctx.setup().resolve(6);
     let mut by_setup: BTreeMap<String, Vec<Vec<Sample>>> = BTreeMap::new();
     for rep in 0..ctx.reps {
         for (i, &setup) in setups.iter().enumerate() {

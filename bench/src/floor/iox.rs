@@ -65,34 +65,6 @@ pub enum Wait {
     Poll,
 }
 
-/// Blocks until `listener`'s socket is readable or `timeout` passes (`EINTR` counts as a
-/// wake-up without notification).
-pub fn poll_readable<S: Service>(listener: &Listener<S>, timeout: Duration) -> Result<()>
-where
-    Listener<S>: FileDescriptorBased,
-{
-    // SAFETY: the descriptor belongs to the listener, which outlives this call.
-    let fd = unsafe { listener.file_descriptor().native_handle() };
-    let mut pfd = libc::pollfd {
-        fd,
-        events: libc::POLLIN,
-        revents: 0,
-    };
-    let ts = libc::timespec {
-        tv_sec: timeout.as_secs().min(i64::MAX as u64) as libc::time_t,
-        tv_nsec: timeout.subsec_nanos() as libc::c_long,
-    };
-    // SAFETY: one valid pollfd, a valid timespec, no signal mask.
-    let rc = unsafe { libc::ppoll(&mut pfd, 1, &ts, std::ptr::null()) };
-    if rc < 0 {
-        let e = std::io::Error::last_os_error();
-        if e.kind() != std::io::ErrorKind::Interrupted {
-            return Err(e.into());
-        }
-    }
-    Ok(())
-}
-
 /// Waits on `listener` until `ready` returns a value, at most [`WAIT`] in total.
 fn wait_until<S: Service, T>(
     listener: &Listener<S>,
@@ -128,7 +100,7 @@ where
                     Err(e) => Err(anyhow!("take notifications: {e:?}")),
                 };
                 if take()? == 0 {
-                    poll_readable(listener, left)?;
+                    ipc::poll_listener(listener, left)?;
                     take()?;
                 }
             }

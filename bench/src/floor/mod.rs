@@ -215,11 +215,8 @@ impl Agents {
             ];
             let mut command = Command::new(&exe);
             command.args(args).stdin(Stdio::null());
-            placement::prepare_command(
-                &mut command,
-                placement.cpu_for(cpus, 1 + i),
-                Some(scheduling),
-            )?;
+            let cpu: Vec<usize> = placement.cpu_for(cpus, 1 + i).into_iter().collect();
+            placement::prepare_command(&mut command, &cpu, Some(scheduling))?;
             let child = command
                 .spawn()
                 .with_context(|| format!("cannot start agent {i}"))?;
