@@ -7,13 +7,13 @@
 
 use anyhow::{Context, Result};
 use clap::Parser;
-use dptco_shared::args::{LogFormat, ScenarioArgs};
-use dptco_shared::engine::{AgentEngine, EngineError, StageOutcome, TickInfo};
-use dptco_shared::ipc::{AgentLink, LinkOptions, RunConfig};
-use dptco_shared::output::TrajectoryWriter;
-use dptco_shared::privacy::{self, KeyPair};
-use dptco_shared::scenario::Scenario;
-use dptco_shared::wire::{Done, Tick, TickKind};
+use dptco_cli::{LogFormat, ScenarioArgs};
+use dptco_engine::engine::{AgentEngine, EngineError, StageOutcome, TickInfo};
+use dptco_formats::output::TrajectoryWriter;
+use dptco_formats::scenario::Scenario;
+use dptco_iox::ipc::{AgentLink, LinkOptions, RunConfig};
+use dptco_privacy::masks::{self as privacy, KeyPair};
+use dptco_protocol::wire::{Done, Tick, TickKind};
 use std::path::PathBuf;
 use std::process::ExitCode;
 use std::time::{Duration, Instant};
@@ -76,7 +76,8 @@ struct Setup {
 fn setup(cli: &Cli) -> Result<Setup> {
     let scenario = Scenario::load(&cli.scenario.scenario, &cli.scenario.overrides())?;
     let private = scenario.load_private(cli.id)?;
-    let engine = AgentEngine::new(&scenario, &private).map_err(|e| anyhow::anyhow!("{e}"))?;
+    let engine =
+        AgentEngine::new(scenario.agent_params(&private)?).map_err(|e| anyhow::anyhow!("{e}"))?;
     Ok(Setup { scenario, engine })
 }
 

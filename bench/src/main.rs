@@ -10,7 +10,7 @@ use clap::Parser;
 use dptco_bench::driver::{self, accuracy, profile, report, round, scaling, Ctx, Sample, Setup};
 use dptco_bench::measure;
 use dptco_bench::stats;
-use dptco_shared::placement;
+use dptco_iox::placement;
 use serde_json::{json, Value};
 use std::path::PathBuf;
 use std::process::ExitCode;

@@ -3,8 +3,8 @@
 //! `z*`, the per-agent errors and the design-condition warnings, and completes `summary.json`.
 
 use anyhow::{Context, Result};
-use dptco_shared::output::{self, AgentOutcome, RunRecord, Summary, Trajectory};
-use dptco_shared::scenario::Scenario;
+use dptco_formats::output::{self, AgentOutcome, RunRecord, Summary, Trajectory};
+use dptco_formats::scenario::Scenario;
 use std::path::Path;
 
 /// Complete `out/summary.json` from the coordinator's record and the agents' trajectory files.

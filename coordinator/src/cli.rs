@@ -1,10 +1,10 @@
 //! Command-line interface of `coordinator`.
 
 use clap::{Args, Parser, Subcommand};
-use dptco_shared::args::{LogFormat, ScenarioArgs};
-use dptco_shared::attack::{StandIn, View};
-use dptco_shared::placement::{Placement, Scheduling};
-use dptco_shared::scenario::ScenarioError;
+use dptco_cli::{LogFormat, ScenarioArgs};
+use dptco_formats::scenario::ScenarioError;
+use dptco_iox::placement::{Placement, Scheduling};
+use dptco_privacy::attack::{StandIn, View};
 use std::path::PathBuf;
 
 /// dptco coordinator: clock, launcher, simulator, scaffolder.
@@ -185,10 +185,10 @@ pub struct ScaffoldArgs {
 
 /// Exit code for an error: 2 for bad input (files, fields, an invalid `--run` id), 1 otherwise.
 pub fn exit_code(e: &anyhow::Error) -> u8 {
-    use dptco_shared::ipc::IpcError;
+    use dptco_iox::ipc::IpcError;
     if e.chain().any(|c| {
         c.downcast_ref::<ScenarioError>().is_some()
-            || c.downcast_ref::<dptco_shared::topology::TopologyError>()
+            || c.downcast_ref::<dptco_formats::topology::TopologyError>()
                 .is_some()
             || matches!(
                 c.downcast_ref::<IpcError>(),

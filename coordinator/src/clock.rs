@@ -6,11 +6,11 @@
 
 use crate::cli::RunArgs;
 use anyhow::{Context, Result};
-use dptco_shared::ipc::{CoordinatorLink, LinkOptions, RoundError, RunConfig};
-use dptco_shared::output::{self, FailureSummary, RunRecord};
-use dptco_shared::scenario::Scenario;
-use dptco_shared::simulate::tick_info;
-use dptco_shared::wire::{Tick, TickKind};
+use dptco_formats::output::{self, FailureSummary, RunRecord};
+use dptco_formats::scenario::Scenario;
+use dptco_iox::ipc::{CoordinatorLink, LinkOptions, RoundError, RunConfig};
+use dptco_protocol::simulate::tick_info;
+use dptco_protocol::wire::{Tick, TickKind};
 use std::time::{Duration, Instant};
 
 /// The line `coordinator run` prints on stdout once every service of the run exists.

@@ -8,7 +8,7 @@
 //! every process of the run inherits) up to the hard limit when needed, and refuses the run as
 //! bad input, naming the topology file and its `agents`, when even the hard limit is too low.
 
-use dptco_shared::scenario::{Scenario, ScenarioError};
+use dptco_formats::scenario::{Scenario, ScenarioError};
 
 /// Open files the coordinator needs per agent, with a margin over the measured 7.
 const FILES_PER_AGENT: u64 = 8;

@@ -17,7 +17,7 @@ use clap::Parser;
 use std::process::ExitCode;
 
 fn summarize(args: &cli::SummarizeArgs) -> anyhow::Result<()> {
-    let scenario = dptco_shared::scenario::Scenario::load(
+    let scenario = dptco_formats::scenario::Scenario::load(
         &args.scenario.scenario,
         &args.scenario.overrides(),
     )?;

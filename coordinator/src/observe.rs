@@ -6,9 +6,9 @@
 
 use crate::cli::ObserveArgs;
 use anyhow::{bail, Context, Result};
-use dptco_shared::attack::{self, Quadratic, Reconstruction, ScalarQuadratic, Score, Strategy};
-use dptco_shared::recording::Recording;
-use dptco_shared::scenario::Scenario;
+use dptco_formats::recording::Recording;
+use dptco_formats::scenario::Scenario;
+use dptco_privacy::attack::{self, Quadratic, Reconstruction, ScalarQuadratic, Score, Strategy};
 use serde_json::json;
 
 /// Run the attack and print what it found.

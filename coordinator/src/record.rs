@@ -4,12 +4,12 @@
 
 use crate::cli::{RecordingArgs, RunArgs};
 use anyhow::{Context, Result};
-use dptco_shared::ipc::{
+use dptco_formats::recording::{self, Header, Recording, RecordingWriter, WireRecord};
+use dptco_formats::scenario::Scenario;
+use dptco_iox::ipc::{
     ObservedSample, Observer, WireMessage, COORDINATOR_NODE_NAME, LIVENESS_PERIOD,
 };
-use dptco_shared::recording::{self, Header, Recording, RecordingWriter, WireRecord};
-use dptco_shared::scenario::Scenario;
-use dptco_shared::wire::TickKind;
+use dptco_protocol::wire::TickKind;
 use std::io::{BufWriter, Write};
 use std::time::Instant;
 

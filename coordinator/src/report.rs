@@ -8,9 +8,9 @@
 
 use crate::cli::ReportArgs;
 use anyhow::{bail, Result};
+use dptco_formats::output::RunRecord;
+use dptco_formats::scenario::{Overrides, Scenario, PUBLIC_FILE};
 use dptco_report::{Outcome, RunData};
-use dptco_shared::output::RunRecord;
-use dptco_shared::scenario::{Overrides, Scenario, PUBLIC_FILE};
 use std::path::PathBuf;
 
 /// Name of the folder inside the output directory that receives the report.

@@ -2,15 +2,15 @@
 
 use crate::cli::ScaffoldArgs;
 use anyhow::{bail, Context, Result};
-use dptco_shared::{scaffold, topology};
+use dptco_formats::{scaffold, topology};
 
 /// Write the scenario directory.
 pub fn run(args: &ScaffoldArgs) -> Result<()> {
     let topo = topology::load(&args.topology)?;
-    if args.dimension == 0 || args.dimension > dptco_shared::MAX_DIMENSION {
+    if args.dimension == 0 || args.dimension > dptco_engine::MAX_DIMENSION {
         bail!(
             "--dimension must be between 1 and {}",
-            dptco_shared::MAX_DIMENSION
+            dptco_engine::MAX_DIMENSION
         );
     }
     if args.out.join("scenario.toml").exists() {

@@ -2,9 +2,9 @@
 
 use crate::cli::SimulateArgs;
 use anyhow::{Context, Result};
-use dptco_shared::output::{self, AgentOutcome, FailureSummary, RunRecord, TrajectoryWriter};
-use dptco_shared::scenario::Scenario;
-use dptco_shared::simulate;
+use dptco_formats::output::{self, AgentOutcome, FailureSummary, RunRecord, TrajectoryWriter};
+use dptco_formats::scenario::Scenario;
+use dptco_protocol::simulate;
 use std::time::Instant;
 
 /// Run the scenario in this process and write the output directory.

@@ -7,10 +7,10 @@
 
 #![no_main]
 
-use dptco_shared::clock::Schedule;
-use dptco_shared::objective::Objective;
-use dptco_shared::scenario::{self, PrivateSpec, PublicSpec, Scenario};
-use dptco_shared::topology;
+use dptco_engine::clock::Schedule;
+use dptco_engine::objective::Objective;
+use dptco_formats::scenario::{self, PrivateSpec, PublicSpec, Scenario};
+use dptco_formats::topology;
 use libfuzzer_sys::fuzz_target;
 use std::path::{Path, PathBuf};
 
@@ -35,7 +35,7 @@ fuzz_target!(|data: &[u8]| {
     assert!(spec.big_t.is_finite() && spec.big_t > 0.0);
     assert!(spec.t0.is_finite());
     assert!(spec.end.eps > 0.0 && spec.end.eps < 1.0);
-    assert!((1..=dptco_shared::MAX_DIMENSION).contains(&spec.dimension));
+    assert!((1..=dptco_engine::MAX_DIMENSION).contains(&spec.dimension));
     assert!(spec.gains.alpha.is_class_k_infinity());
     assert!(spec.schedule.max_step.is_finite() && spec.schedule.max_step > 0.0);
     let scenario = Scenario {

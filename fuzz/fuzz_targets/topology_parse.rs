@@ -4,7 +4,7 @@
 
 #![no_main]
 
-use dptco_shared::topology::{self, MAX_AGENTS};
+use dptco_formats::topology::{self, MAX_AGENTS};
 use libfuzzer_sys::fuzz_target;
 
 fuzz_target!(|data: &[u8]| {

@@ -6,8 +6,8 @@
 //! rather than trusting a summary written by another version.
 
 use anyhow::{bail, Context, Result};
-use dptco_shared::output::{self, AgentOutcome, RunRecord, Summary, Trajectory};
-use dptco_shared::scenario::{PrivateSpec, Scenario};
+use dptco_formats::output::{self, AgentOutcome, RunRecord, Summary, Trajectory};
+use dptco_formats::scenario::{PrivateSpec, Scenario};
 use std::path::{Path, PathBuf};
 
 /// A finished (or stopped) run with everything the figures and the report need.

@@ -6,9 +6,9 @@ use crate::axis::sci;
 use crate::data::RunData;
 use crate::figures::Outcome;
 use crate::table::{peak_u, vector};
-use dptco_shared::clock::Spacing;
-use dptco_shared::gains::GainFn;
-use dptco_shared::generator::Scheme;
+use dptco_engine::clock::Spacing;
+use dptco_engine::gains::GainFn;
+use dptco_engine::generator::Scheme;
 use std::fmt::Write;
 use std::path::Path;
 

@@ -9,7 +9,7 @@
 //! finite difference over the (geometrically crowding) rows would not be.
 
 use crate::data::RunData;
-use dptco_shared::output::Trajectory;
+use dptco_formats::output::Trajectory;
 
 /// One agent's curve.
 #[derive(Debug, Clone, PartialEq)]
@@ -197,8 +197,8 @@ pub fn adaptive(run: &RunData) -> Option<AdaptiveSeries> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use dptco_shared::output::{self, AgentOutcome, RunRecord};
-    use dptco_shared::scenario::{Overrides, PrivateSpec, Scenario};
+    use dptco_formats::output::{self, AgentOutcome, RunRecord};
+    use dptco_formats::scenario::{Overrides, PrivateSpec, Scenario};
     use std::path::Path;
 
     fn gradient(p: &PrivateSpec, z: &[f64]) -> Vec<f64> {

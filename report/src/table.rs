@@ -2,7 +2,7 @@
 //! output, target, error and peak input, then the run's totals.
 
 use crate::data::RunData;
-use dptco_shared::plant::Plant;
+use dptco_engine::plant::Plant;
 
 /// A vector as `[+1.00000000, -0.50000000]`.
 pub fn vector(v: &[f64]) -> String {

@@ -216,7 +216,7 @@ pub fn wait_until(limit: Duration, mut cond: impl FnMut() -> bool) -> bool {
 pub fn rows_written(out: &Path, id: u32) -> usize {
     std::fs::read(out.join(format!("agent-{id}.csv")))
         .map(|b| {
-            let lines = dptco_shared::output::whole_lines(&b);
+            let lines = dptco_formats::output::whole_lines(&b);
             lines
                 .iter()
                 .filter(|&&c| c == b'\n')

@@ -2,7 +2,7 @@
 //! exits non-zero within 2 s naming that agent, every other process exits, nothing of the run
 //! is left in shared memory, and the same run id then runs again.
 
-use dptco_shared::ipc;
+use dptco_iox::ipc;
 use dptco_tests::*;
 use std::time::Duration;
 

@@ -1,7 +1,7 @@
 //! `coordinator launch --placement` and `--scheduling` reach every process of a run: each child
 //! starts on the cores and under the kernel policy asked for, as `/proc` shows while it runs.
 
-use dptco_shared::ipc;
+use dptco_iox::ipc;
 use dptco_tests::*;
 use std::path::PathBuf;
 use std::time::Duration;

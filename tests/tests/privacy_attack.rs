@@ -1,6 +1,6 @@
 //! What an observer of the wire learns of the agents' private objectives, on real multi-process
 //! runs of `quadratic-scalar-ring6` (objectives `a_i ||z - b_i||^2` on the ring of six)
-//! recorded with `launch --record`. The attacks are those of `dptco_shared::attack` (also
+//! recorded with `launch --record`. The attacks are those of `dptco_privacy::attack` (also
 //! `coordinator observe`); the truth comes from the private files and the agents' own
 //! trajectory files, which no observer reads.
 //!
@@ -14,10 +14,10 @@
 //!
 //! Run with `--nocapture` to see the numbers.
 
-use dptco_shared::attack::{self, Score, StandIn, Strategy, View};
-use dptco_shared::objective::Objective;
-use dptco_shared::recording::{Recording, WireRecord, FILE_NAME};
-use dptco_shared::scenario::{Overrides, PrivateSpec, Scenario};
+use dptco_engine::objective::Objective;
+use dptco_formats::recording::{Recording, WireRecord, FILE_NAME};
+use dptco_formats::scenario::{Overrides, PrivateSpec, Scenario};
+use dptco_privacy::attack::{self, Score, StandIn, Strategy, View};
 use dptco_tests::*;
 use std::path::Path;
 

@@ -23,9 +23,9 @@
 //! after the coordinator created the services and before any agent starts, since iceoryx2
 //! delivers a sample only to the subscribers that exist when it is sent.
 
-use dptco_shared::ipc::{self, COORDINATOR_NODE_NAME, OBSERVER_NODE_NAME, OBSERVER_SLOTS};
-use dptco_shared::scenario::{Overrides, Scenario};
-use dptco_shared::wire::{Done, DoneKind, EstimateHeader, PublicKey, Tick, TickKind};
+use dptco_formats::scenario::{Overrides, Scenario};
+use dptco_iox::ipc::{self, COORDINATOR_NODE_NAME, OBSERVER_NODE_NAME, OBSERVER_SLOTS};
+use dptco_protocol::wire::{Done, DoneKind, EstimateHeader, PublicKey, Tick, TickKind};
 use dptco_tests::*;
 use serde_json::Value;
 use std::collections::{BTreeMap, BTreeSet};

@@ -1,7 +1,7 @@
 //! `launch --record` writes every wire sample of a run; the `varpi` tables read back from the
 //! recording equal the `varpi` columns of the run's trajectory files exactly.
 
-use dptco_shared::recording::{Recording, WireRecord, FILE_NAME};
+use dptco_formats::recording::{Recording, WireRecord, FILE_NAME};
 use dptco_tests::*;
 
 #[test]

@@ -6,7 +6,7 @@
 //! The library-level messages are unit-tested in `shared` (`topology` tests,
 //! `shared/tests/scenario_validation.rs`); these tests check what a user of the binary sees.
 
-use dptco_shared::ipc;
+use dptco_iox::ipc;
 use dptco_tests::*;
 use std::os::unix::process::CommandExt;
 use std::path::{Path, PathBuf};
@@ -249,7 +249,7 @@ fn invalid_graphs_are_refused() {
 
 #[test]
 fn more_agents_than_the_topology_format_supports_are_refused() {
-    let n = dptco_shared::topology::MAX_AGENTS + 1;
+    let n = dptco_formats::topology::MAX_AGENTS + 1;
     let count = format!("{n} agents declared, at most {} are supported", n - 1);
     topology_refused(
         "more than MAX_AGENTS agents",

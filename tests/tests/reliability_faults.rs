@@ -16,8 +16,8 @@
 //! bounded waits; other waits have generous limits so that a broken run fails instead of
 //! hanging. The tests of this file run one at a time (they share the machine's two cores).
 
-use dptco_shared::ipc;
-use dptco_shared::wire::{Done, EstimateHeader, Tick};
+use dptco_iox::ipc;
+use dptco_protocol::wire::{Done, EstimateHeader, Tick};
 use dptco_tests::*;
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::prelude::*;
@@ -599,9 +599,9 @@ fn agent_reporting_a_non_finite_state_stops_the_run_and_the_summary_records_it()
 /// Tries to add a publisher to a service of a live run, as a foreign process would; returns
 /// iceoryx2's refusal.
 fn foreign_publisher_refusal<P>(
-    node: &Node<dptco_shared::ipc::Svc>,
+    node: &Node<dptco_iox::ipc::Svc>,
     name: &str,
-    open: impl Fn(&Node<dptco_shared::ipc::Svc>, &ServiceName) -> Result<P, Box<dyn std::fmt::Debug>>,
+    open: impl Fn(&Node<dptco_iox::ipc::Svc>, &ServiceName) -> Result<P, Box<dyn std::fmt::Debug>>,
 ) -> String {
     let service = ServiceName::new(name).unwrap();
     let result = open(node, &service);
@@ -617,9 +617,9 @@ fn foreign_publisher_refusal<P>(
 
 /// Opens a pub/sub service of single `T` values and tries to add a publisher to it.
 fn single_value_publisher<T: std::fmt::Debug + ZeroCopySend>(
-    node: &Node<dptco_shared::ipc::Svc>,
+    node: &Node<dptco_iox::ipc::Svc>,
     service: &ServiceName,
-) -> Result<Publisher<dptco_shared::ipc::Svc, T, ()>, Box<dyn std::fmt::Debug>> {
+) -> Result<Publisher<dptco_iox::ipc::Svc, T, ()>, Box<dyn std::fmt::Debug>> {
     node.service_builder(service)
         .publish_subscribe::<T>()
         .open()
@@ -658,7 +658,7 @@ fn foreign_publishers_on_varpi_and_clock_are_refused_and_the_run_is_unaffected()
             .name(&NodeName::new("intruder").unwrap())
             .config(&config)
             .signal_handling_mode(SignalHandlingMode::Disabled)
-            .create::<dptco_shared::ipc::Svc>()
+            .create::<dptco_iox::ipc::Svc>()
             .unwrap();
         let varpi = foreign_publisher_refusal(&node, &format!("dptco/{run}/varpi/0"), |n, s| {
             let service = n

@@ -9,7 +9,7 @@
 use anyhow::Result;
 use clap::{Parser, Subcommand};
 use dptco_bench::floor::{self, Plan, Transport};
-use dptco_shared::placement::{Placement, Scheduling};
+use dptco_iox::placement::{Placement, Scheduling};
 use std::path::PathBuf;
 use std::process::ExitCode;
 

@@ -15,8 +15,8 @@
 use super::{read_json, Ctx, Program, Sample};
 use crate::stats::Stat;
 use anyhow::{bail, Result};
-use dptco_shared::output::Trajectory;
-use dptco_shared::scenario::{Overrides, Scenario};
+use dptco_formats::output::Trajectory;
+use dptco_formats::scenario::{Overrides, Scenario};
 use serde::Serialize;
 use std::ffi::OsString;
 use std::path::{Path, PathBuf};
@@ -177,8 +177,8 @@ fn trial(
         eps: Some(eps),
         max_step: Some(step),
         spacing: Some(match spacing {
-            "uniform-t" => dptco_shared::clock::Spacing::UniformT,
-            _ => dptco_shared::clock::Spacing::UniformS,
+            "uniform-t" => dptco_engine::clock::Spacing::UniformT,
+            _ => dptco_engine::clock::Spacing::UniformS,
         }),
         ..Overrides::default()
     };

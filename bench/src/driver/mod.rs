@@ -17,7 +17,7 @@ use crate::floor::{Outcome, Transport};
 use crate::measure::{self, Usage};
 use crate::procs::Memory;
 use anyhow::{anyhow, Context, Result};
-use dptco_shared::placement::{Placement, Scheduling};
+use dptco_iox::placement::{Placement, Scheduling};
 use serde::Serialize;
 use std::cell::Cell;
 use std::ffi::OsString;

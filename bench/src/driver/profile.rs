@@ -81,7 +81,7 @@ fn tool_works(cmd: &str, args: &[&str]) -> bool {
 /// The `--eps` at which `quadratic-ring6` runs `rounds` rounds (RK4, `alpha = 30 mu`,
 /// step 0.1 in `s`, so `s_end = 30 ln(1/eps)`).
 fn q6_eps(ctx: &Ctx, rounds: u64) -> Result<f64> {
-    use dptco_shared::scenario::{Overrides, Scenario};
+    use dptco_formats::scenario::{Overrides, Scenario};
     let sc = Scenario::load(&ctx.scenario("quadratic-ring6"), &Overrides::default())?;
     let stages = sc.spec.schedule.scheme.stages() as u64;
     let ticks = rounds.div_ceil(stages);
@@ -226,9 +226,9 @@ fn category(dso: &str, symbol: &str) -> &'static str {
         "trajectory output (formatting)"
     } else if s.contains("tracing") {
         "logging"
-    } else if s.contains("dptco_shared::ipc") {
+    } else if s.contains("dptco_iox::ipc") {
         "dptco transport glue"
-    } else if s.contains("dptco_shared") || s.contains("nalgebra") || dso.contains("libm") {
+    } else if s.contains("dptco_engine") || s.contains("nalgebra") || dso.contains("libm") {
         "mathematics"
     } else if s.contains("memmove") || s.contains("memcpy") || s.contains("memset") {
         "memory copies"

@@ -15,8 +15,8 @@ use super::{rotated, run_all, us_stat, Ctx, Program, Sample, Setup};
 use crate::floor::Transport;
 use crate::stats::Stat;
 use anyhow::Result;
-use dptco_shared::placement::{Placement, Scheduling};
-use dptco_shared::scenario::{Overrides, Scenario};
+use dptco_formats::scenario::{Overrides, Scenario};
+use dptco_iox::placement::{Placement, Scheduling};
 use serde::Serialize;
 use std::collections::BTreeMap;
 

@@ -13,8 +13,8 @@
 use super::{Plan, Spawn, WAIT};
 use crate::procs::Memory;
 use anyhow::{anyhow, bail, Result};
-use dptco_shared::ipc;
-use dptco_shared::wire::{Done, DoneKind, EstimateHeader, Tick, TickKind};
+use dptco_iox::ipc;
+use dptco_protocol::wire::{Done, DoneKind, EstimateHeader, Tick, TickKind};
 use iceoryx2::port::listener::Listener;
 use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::publisher::Publisher;
@@ -93,7 +93,7 @@ where
             Wait::Poll => {
                 // Block only if nothing was pending: a take racing with a notifier can leave
                 // the listener "notified" without a datagram, and later notifications then
-                // send none until the next take (see `dptco_shared::ipc`).
+                // send none until the next take (see `dptco_iox::ipc`).
                 let take = || match listener.try_wait(|_| {}) {
                     Ok(n) => Ok(n),
                     Err(iceoryx2::port::listener::ListenerWaitError::InterruptSignal) => Ok(0),

@@ -5,8 +5,8 @@
 use super::{Plan, Spawn, WAIT};
 use crate::procs::Memory;
 use anyhow::{Context, Result};
-use dptco_shared::ipc::{self, AgentLink, CoordinatorLink, RunConfig};
-use dptco_shared::wire::{Done, Tick, TickKind};
+use dptco_iox::ipc::{self, AgentLink, CoordinatorLink, RunConfig};
+use dptco_protocol::wire::{Done, Tick, TickKind};
 use std::time::{Duration, Instant};
 
 fn run_config(plan: &Plan) -> RunConfig {

@@ -16,8 +16,8 @@
 //!   thread-safe service variant the runtime uses; `iox-poll` waits as the runtime's
 //!   transport does (`ppoll` on the listener's socket, then a non-blocking take) instead of
 //!   with iceoryx2's `Listener::timed_wait`.
-//! * [`links`]: the runtime's own transport, [`dptco_shared::ipc::CoordinatorLink`] and
-//!   [`dptco_shared::ipc::AgentLink`], driven without the engine, the trajectory files or the
+//! * [`links`]: the runtime's own transport, [`dptco_iox::ipc::CoordinatorLink`] and
+//!   [`dptco_iox::ipc::AgentLink`], driven without the engine, the trajectory files or the
 //!   logging: what the runtime's transport layer costs on top of iceoryx2.
 //! * [`uds`]: the same processes and pattern over plain Unix domain stream sockets with
 //!   blocking reads, what a user might write instead of iceoryx2.
@@ -33,7 +33,7 @@ pub mod uds;
 
 use anyhow::{bail, Context, Result};
 use clap::ValueEnum;
-use dptco_shared::placement::{self, Placement, Scheduling};
+use dptco_iox::placement::{self, Placement, Scheduling};
 use serde::{Deserialize, Serialize};
 use std::ffi::OsString;
 use std::path::{Path, PathBuf};
@@ -128,7 +128,7 @@ pub struct Plan {
 impl Plan {
     /// A plan for the graph in `topology`.
     pub fn new(run: String, topology: &Path, dim: usize, rounds: u64) -> Result<Plan> {
-        let topo = dptco_shared::topology::load(topology)?;
+        let topo = dptco_formats::topology::load(topology)?;
         let neighbours = (0..topo.n())
             .map(|i| topo.neighbours(i).iter().map(|(j, _)| *j).collect())
             .collect();

@@ -16,7 +16,7 @@
 use super::{run_dir, Plan, RunDir, Spawn, WAIT};
 use crate::procs::Memory;
 use anyhow::{bail, Result};
-use dptco_shared::wire::{Done, DoneKind, Tick, TickKind};
+use dptco_protocol::wire::{Done, DoneKind, Tick, TickKind};
 use std::io::{Read, Write};
 use std::os::unix::net::{UnixListener, UnixStream};
 use std::time::{Duration, Instant};

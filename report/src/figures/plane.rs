@@ -9,7 +9,7 @@ use crate::data::RunData;
 use crate::render::Picture;
 use crate::series;
 use anyhow::Result;
-use dptco_shared::objective::Objective;
+use dptco_engine::objective::Objective;
 use plotters::coord::Shift;
 use plotters::prelude::*;
 

@@ -28,11 +28,11 @@
 //! Exit code 0 when the `Stop` tick was seen, 1 otherwise (the file is written in both cases),
 //! 2 on bad arguments.
 
-use dptco_shared::ipc::{
+use dptco_iox::ipc::{
     NodeInfo, ObservedSample, Observer, PortInfo, ServiceInfo, TypeInfo, WireMessage,
     COORDINATOR_NODE_NAME, LIVENESS_PERIOD,
 };
-use dptco_shared::wire::TickKind;
+use dptco_protocol::wire::TickKind;
 use serde_json::{json, Value};
 use std::io::Write;
 use std::path::PathBuf;

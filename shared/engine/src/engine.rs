@@ -1,0 +1,349 @@
+//! The per-agent engine: one agent's generator, objective and tracking loop, advanced one
+//! stage (one exchange round) at a time. Pure state updates: no I/O, no IPC.
+//!
+//! The multi-process runtime and the in-process simulator both drive this type with the same
+//! [`TickInfo`] values and the same neighbour values, so they perform the same floating-point
+//! operations.
+
+use crate::clock::NaturalClock;
+use crate::controller::Controller;
+use crate::generator::{DenseOutput, Generator, Scheme};
+use crate::objective::Objective;
+use crate::plant::Plant;
+use crate::stiff::StiffOptions;
+use crate::tracking::{LoopGains, Reference, TrackingError, TrackingLoop};
+use thiserror::Error;
+
+/// One exchange round, as the clock announces it.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TickInfo {
+    /// Tick number.
+    pub k: u64,
+    /// Stage within the tick (0-based).
+    pub stage: u32,
+    /// Tick start time.
+    pub t: f64,
+    /// Tick end time.
+    pub t_next: f64,
+    /// Natural clock at the tick start.
+    pub s: f64,
+    /// Step in `s`.
+    pub h: f64,
+    /// `mu(t)` at the tick start.
+    pub mu: f64,
+}
+
+/// One logged instant of an agent: the columns of its trajectory file.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Row {
+    /// Time.
+    pub t: f64,
+    /// `mu(t)`.
+    pub mu: f64,
+    /// Output `y_i`.
+    pub y: Vec<f64>,
+    /// Generator estimate `varpi_i`.
+    pub varpi: Vec<f64>,
+    /// Input `u_i` (empty without a plant).
+    pub u: Vec<f64>,
+    /// `theta_hat_i` (Section VI only).
+    pub theta_hat: Option<f64>,
+    /// Generator multiplier `p_i` (private to the agent; logged in its own file only).
+    pub p: Vec<f64>,
+    /// Plant state blocks `x_2 .. x_m` (`x_1 = y`); empty without a plant.
+    pub x: Vec<Vec<f64>>,
+}
+
+/// What a stage produced.
+#[derive(Debug, Clone, PartialEq)]
+pub enum StageOutcome {
+    /// More stages follow in this tick.
+    Continue,
+    /// The tick is complete; this is the agent's state at its end.
+    TickComplete(Row),
+}
+
+/// Why an agent stopped.
+#[derive(Debug, Error)]
+pub enum EngineError {
+    /// A value became non-finite; the last finite row is kept.
+    #[error("non-finite {what} at tick {k}, stage {stage}")]
+    NonFinite {
+        /// Tick.
+        k: u64,
+        /// Stage.
+        stage: u32,
+        /// Which quantity.
+        what: &'static str,
+    },
+    /// The local loop failed.
+    #[error("tracking loop failed at tick {k}: {source}")]
+    Tracking {
+        /// Tick.
+        k: u64,
+        /// Cause.
+        source: TrackingError,
+    },
+    /// The caller passed the wrong number of neighbour values.
+    #[error("expected {expected} neighbour values, got {got}")]
+    NeighbourCount {
+        /// Number of neighbours.
+        expected: usize,
+        /// Values passed.
+        got: usize,
+    },
+    /// A mask of `p_i(t0)` was given with the wrong length or after the first stage.
+    #[error("cannot mask p_i(t0): {0}")]
+    Mask(String),
+    /// The stage number is outside the scheme.
+    #[error("stage {stage} does not exist in a {stages}-stage scheme")]
+    BadStage {
+        /// Requested stage.
+        stage: u32,
+        /// Stages of the scheme.
+        stages: usize,
+    },
+}
+
+/// Everything one agent's engine is built from, as plain values.
+#[derive(Debug, Clone)]
+pub struct AgentParams {
+    /// Agent id.
+    pub id: u32,
+    /// The agent's index in the topology.
+    pub index: usize,
+    /// Neighbour indices and edge weights, in the order [`AgentEngine::stage`] takes their
+    /// values.
+    pub neighbours: Vec<(usize, f64)>,
+    /// Runge-Kutta scheme of the generator.
+    pub scheme: Scheme,
+    /// The private objective `f_i`.
+    pub objective: Objective,
+    /// `varpi_i(t0)`.
+    pub varpi0: Vec<f64>,
+    /// `p_i(t0)` before any mask.
+    pub p0: Vec<f64>,
+    /// The agent's plant.
+    pub plant: Plant,
+    /// The agent's tracking controller.
+    pub controller: Controller,
+    /// The tracking loop's gain functions.
+    pub loop_gains: LoopGains,
+    /// The generator's natural clock (gain and horizon).
+    pub clock: NaturalClock,
+    /// Initial time.
+    pub t0: f64,
+    /// Tolerances of the local stiff integrator.
+    pub stiff: StiffOptions,
+}
+
+/// One agent's complete private state.
+pub struct AgentEngine {
+    id: u32,
+    started: bool,
+    index: usize,
+    neighbours: Vec<(usize, f64)>,
+    objective: Objective,
+    offset: Vec<f64>,
+    generator: Generator,
+    tracking: TrackingLoop,
+    clock: NaturalClock,
+    last_row: Row,
+}
+
+impl AgentEngine {
+    /// Build one agent's engine from plain parameter values (the file formats crate builds
+    /// them from a scenario and a private file).
+    pub fn new(params: AgentParams) -> Result<Self, EngineError> {
+        let AgentParams {
+            id,
+            index,
+            neighbours,
+            scheme,
+            objective,
+            varpi0,
+            p0,
+            plant,
+            controller,
+            loop_gains,
+            clock,
+            t0,
+            stiff,
+        } = params;
+        let offset = objective.output_offset();
+        let generator = Generator::new(scheme, varpi0.clone(), p0.clone());
+        let r0: Vec<f64> = varpi0.iter().zip(&offset).map(|(v, o)| v + o).collect();
+        let tracking =
+            TrackingLoop::new(&plant, &controller, &loop_gains, clock.horizon, &r0, stiff)
+                .map_err(|source| EngineError::Tracking { k: 0, source })?;
+        let sample = tracking.sample(t0, &r0, &vec![0.0; r0.len()]);
+        let last_row = Row {
+            t: t0,
+            mu: clock.horizon.mu(t0),
+            y: sample.y,
+            varpi: varpi0,
+            u: sample.u,
+            theta_hat: sample.theta_hat,
+            p: p0,
+            x: sample.x.iter().skip(1).cloned().collect(),
+        };
+        Ok(AgentEngine {
+            id,
+            started: false,
+            index,
+            neighbours,
+            objective,
+            offset,
+            generator,
+            tracking,
+            clock,
+            last_row,
+        })
+    }
+
+    /// The agent's id.
+    pub fn id(&self) -> u32 {
+        self.id
+    }
+
+    /// The agent's index in the topology.
+    pub fn index(&self) -> usize {
+        self.index
+    }
+
+    /// Neighbour indices and weights, in the order [`Self::stage`] expects their values.
+    pub fn neighbours(&self) -> &[(usize, f64)] {
+        &self.neighbours
+    }
+
+    /// The value to publish for the coming round: `varpi_i` at the next stage point.
+    pub fn published(&self) -> &[f64] {
+        self.generator.stage_varpi()
+    }
+
+    /// Masked privacy mode: add `mask` to `p_i(t0)` (and to the logged initial row). Allowed
+    /// only before the first stage.
+    pub fn mask_initial_p(&mut self, mask: &[f64]) -> Result<(), EngineError> {
+        if self.started {
+            return Err(EngineError::Mask(
+                "the generator has already started".into(),
+            ));
+        }
+        let m = self.generator.p().len();
+        if mask.len() != m || mask.iter().any(|x| !x.is_finite()) {
+            return Err(EngineError::Mask(format!(
+                "expected {m} finite values, got {}",
+                mask.len()
+            )));
+        }
+        self.generator.shift_p(mask);
+        self.last_row.p = self.generator.p().to_vec();
+        Ok(())
+    }
+
+    /// The most recent logged row (initially the state at `t0`).
+    pub fn last_row(&self) -> &Row {
+        &self.last_row
+    }
+
+    /// Largest `|u|` seen at the local integrator's accepted points.
+    pub fn peak_u(&self) -> f64 {
+        self.tracking.peak_u()
+    }
+
+    /// The agent's tracking loop (plant and controller state), for diagnostics.
+    pub fn tracking(&self) -> &TrackingLoop {
+        &self.tracking
+    }
+
+    /// Whether the Section V loop runs on the quasi-steady state of its sliding variable.
+    pub fn is_quasi_steady(&self) -> bool {
+        self.tracking.is_quasi_steady()
+    }
+
+    /// Compute one stage from the neighbours' values at this stage point (in the order of
+    /// [`Self::neighbours`]).
+    pub fn stage(
+        &mut self,
+        tick: &TickInfo,
+        neighbour_varpi: &[&[f64]],
+    ) -> Result<StageOutcome, EngineError> {
+        if neighbour_varpi.len() != self.neighbours.len() {
+            return Err(EngineError::NeighbourCount {
+                expected: self.neighbours.len(),
+                got: neighbour_varpi.len(),
+            });
+        }
+        let stages = self.generator.scheme().stages();
+        if tick.stage as usize >= stages {
+            return Err(EngineError::BadStage {
+                stage: tick.stage,
+                stages,
+            });
+        }
+        self.started = true;
+        let inputs: Vec<(&[f64], f64)> = neighbour_varpi
+            .iter()
+            .zip(&self.neighbours)
+            .map(|(v, (_, w))| (*v, *w))
+            .collect();
+        let done = self
+            .generator
+            .stage(tick.stage as usize, tick.h, &inputs, &self.objective);
+        if !self.generator.is_finite() {
+            return Err(EngineError::NonFinite {
+                k: tick.k,
+                stage: tick.stage,
+                what: "generator state",
+            });
+        }
+        if !done {
+            return Ok(StageOutcome::Continue);
+        }
+        let dense = self.generator.finish_step(tick.h);
+        let row = self.complete_tick(tick, &dense)?;
+        self.last_row = row.clone();
+        Ok(StageOutcome::TickComplete(row))
+    }
+
+    fn complete_tick(&mut self, tick: &TickInfo, dense: &DenseOutput) -> Result<Row, EngineError> {
+        let reference = Reference {
+            dense,
+            clock: &self.clock,
+            t0: tick.t,
+            offset: &self.offset,
+        };
+        self.tracking
+            .advance(&reference, tick.t, tick.t_next)
+            .map_err(|source| EngineError::Tracking { k: tick.k, source })?;
+        let m = self.offset.len();
+        let (mut r, mut rdot) = (vec![0.0; m], vec![0.0; m]);
+        reference.at(tick.t_next, &mut r, &mut rdot);
+        let sample = self.tracking.sample(tick.t_next, &r, &rdot);
+        let row = Row {
+            t: tick.t_next,
+            mu: self.clock.horizon.mu(tick.t_next),
+            y: sample.y,
+            varpi: self.generator.varpi().to_vec(),
+            u: sample.u,
+            theta_hat: sample.theta_hat,
+            p: self.generator.p().to_vec(),
+            x: sample.x.iter().skip(1).cloned().collect(),
+        };
+        let finite = row
+            .y
+            .iter()
+            .chain(&row.u)
+            .chain(&row.varpi)
+            .all(|x| x.is_finite())
+            && row.theta_hat.is_none_or(f64::is_finite);
+        if !finite {
+            return Err(EngineError::NonFinite {
+                k: tick.k,
+                stage: tick.stage,
+                what: "output or input",
+            });
+        }
+        Ok(row)
+    }
+}

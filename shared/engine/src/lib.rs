@@ -1,0 +1,25 @@
+//! dptco engine: the mathematics of distributed prescribed-time convex optimization (DPTCO).
+//!
+//! Pure state updates, no I/O, no IPC, no randomness: gains and the natural clock
+//! ([`gains`], [`clock`]), objectives ([`objective`]), the distributed generator
+//! ([`generator`]), plants and controllers ([`plant`], [`controller`]), the local tracking loop
+//! and its stiff integrator ([`tracking`], [`stiff`]), one agent's whole state ([`engine`]) and
+//! the centralised solver used to judge runs ([`solver`]). Every input arrives as a plain
+//! value; file formats, transports and key material live in the crates above this one. The
+//! crate's `Cargo.toml` is the proof: its normal dependencies are `nalgebra`, `serde` and
+//! `thiserror`, and a test (`tests/dependencies.rs`) fails if that list grows an I/O crate.
+
+pub mod clock;
+pub mod controller;
+pub mod engine;
+pub mod gains;
+pub mod generator;
+pub mod objective;
+pub mod plant;
+pub mod solver;
+pub mod stiff;
+pub mod tracking;
+
+/// Largest problem dimension `m` the runtime supports (the wire's slice capacity is checked
+/// against the scenario's dimension at start-up).
+pub const MAX_DIMENSION: usize = 64;

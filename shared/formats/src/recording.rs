@@ -1,0 +1,344 @@
+//! Recordings of every wire sample of a run, in a compact `postcard` encoding.
+//!
+//! A recording file is a sequence of COBS-framed `postcard` records, each ended by a zero
+//! byte: first a [`Header`], then one [`WireRecord`] per sample in the order the recorder
+//! received it. Framing each record on its own means a recording cut short by a crash is
+//! still readable up to its last whole record. A reader turns the estimates back into
+//! per-agent `varpi` tables ([`Recording::varpi_tables`]).
+//!
+//! The records hold exactly what travels on the wire (clock ticks, done reports, estimates and,
+//! in the masked privacy mode, public keys), nothing else: observers of a run's traffic read
+//! these files ([`dptco_privacy::attack`]).
+
+use serde::{Deserialize, Serialize};
+use std::collections::BTreeMap;
+use std::io::Write;
+use std::path::Path;
+use thiserror::Error;
+
+/// Format version written in every header.
+pub const VERSION: u32 = 1;
+
+/// File name of a run's recording inside its output directory.
+pub const FILE_NAME: &str = "recording.postcard";
+
+/// First record of a file: what the samples belong to (public data only).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Header {
+    /// Format version ([`VERSION`]).
+    pub version: u32,
+    /// Run id.
+    pub run: String,
+    /// Problem dimension.
+    pub dimension: u32,
+    /// Agent ids by agent index (the index is what the wire carries).
+    pub agent_ids: Vec<u32>,
+}
+
+/// One sample as it travelled on the wire.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub enum WireRecord {
+    /// A clock tick (`dptco/<run>/clock`).
+    Tick {
+        /// Raw tick kind.
+        kind: u32,
+        /// Tick number.
+        k: u64,
+        /// Stage.
+        stage: u32,
+        /// Tick start.
+        t: f64,
+        /// Tick end.
+        t_next: f64,
+        /// Natural clock at `t`.
+        s: f64,
+        /// Step in `s`.
+        h: f64,
+        /// `mu(t)`.
+        mu: f64,
+    },
+    /// A done report (`dptco/<run>/done`).
+    Done {
+        /// Raw report kind.
+        kind: u32,
+        /// Tick number.
+        k: u64,
+        /// Stage.
+        stage: u32,
+        /// Agent index.
+        agent: u32,
+        /// Status code.
+        status: u32,
+    },
+    /// An estimate (`dptco/<run>/varpi/<agent>`).
+    Estimate {
+        /// Agent index (from the sample's header).
+        agent: u32,
+        /// Round tag: tick.
+        k: u64,
+        /// Round tag: stage.
+        stage: u32,
+        /// `varpi`.
+        varpi: Vec<f64>,
+    },
+    /// A public key (`dptco/<run>/key/<agent>`, masked privacy mode only).
+    PublicKey {
+        /// Agent index.
+        agent: u32,
+        /// The X25519 public key.
+        key: [u8; 32],
+    },
+}
+
+/// Problems reading or writing a recording.
+#[derive(Debug, Error)]
+pub enum RecordingError {
+    /// File system error.
+    #[error("{path}: {source}")]
+    Io {
+        /// The file.
+        path: String,
+        /// Cause.
+        source: std::io::Error,
+    },
+    /// A record does not decode.
+    #[error("{path}: record {index} does not decode: {reason}")]
+    Decode {
+        /// The file.
+        path: String,
+        /// Record number (0 = header).
+        index: usize,
+        /// Decoder message.
+        reason: String,
+    },
+    /// The header is missing or of another version.
+    #[error("{path}: {reason}")]
+    BadHeader {
+        /// The file.
+        path: String,
+        /// What is wrong.
+        reason: String,
+    },
+}
+
+/// Writes a recording record by record.
+pub struct RecordingWriter<W: Write> {
+    out: W,
+}
+
+impl<W: Write> RecordingWriter<W> {
+    /// Start a recording with its header.
+    pub fn new(mut out: W, header: &Header) -> std::io::Result<Self> {
+        out.write_all(&encode(header)?)?;
+        Ok(RecordingWriter { out })
+    }
+
+    /// Append one record.
+    pub fn write(&mut self, record: &WireRecord) -> std::io::Result<()> {
+        self.out.write_all(&encode(record)?)
+    }
+
+    /// Flush buffered records.
+    pub fn flush(&mut self) -> std::io::Result<()> {
+        self.out.flush()
+    }
+}
+
+fn encode<T: Serialize>(value: &T) -> std::io::Result<Vec<u8>> {
+    postcard::to_stdvec_cobs(value).map_err(std::io::Error::other)
+}
+
+/// A recording read back.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Recording {
+    /// The header.
+    pub header: Header,
+    /// Every record after the header, in file order.
+    pub records: Vec<WireRecord>,
+}
+
+/// One row of a `varpi` table: the round tag and the value.
+pub type TaggedVarpi = (u64, u32, Vec<f64>);
+
+impl Recording {
+    /// Read a recording file; a final partial record (cut by a crash) is ignored.
+    pub fn read(path: &Path) -> Result<Recording, RecordingError> {
+        let name = path.display().to_string();
+        let bytes = std::fs::read(path).map_err(|source| RecordingError::Io {
+            path: name.clone(),
+            source,
+        })?;
+        let mut frames: Vec<Vec<u8>> = Vec::new();
+        let mut current = Vec::new();
+        for b in bytes {
+            current.push(b);
+            if b == 0 {
+                frames.push(std::mem::take(&mut current));
+            }
+        }
+        let mut frames = frames.into_iter();
+        let mut first = frames.next().ok_or_else(|| RecordingError::BadHeader {
+            path: name.clone(),
+            reason: "empty file".into(),
+        })?;
+        let header: Header =
+            postcard::from_bytes_cobs(&mut first).map_err(|e| RecordingError::Decode {
+                path: name.clone(),
+                index: 0,
+                reason: e.to_string(),
+            })?;
+        if header.version != VERSION {
+            return Err(RecordingError::BadHeader {
+                path: name,
+                reason: format!("version {} (this reader knows {VERSION})", header.version),
+            });
+        }
+        let mut records = Vec::new();
+        for (i, mut frame) in frames.enumerate() {
+            let r: WireRecord =
+                postcard::from_bytes_cobs(&mut frame).map_err(|e| RecordingError::Decode {
+                    path: name.clone(),
+                    index: i + 1,
+                    reason: e.to_string(),
+                })?;
+            records.push(r);
+        }
+        Ok(Recording { header, records })
+    }
+
+    /// Every agent's estimates in the order they were published, keyed by agent id.
+    pub fn varpi_tables(&self) -> BTreeMap<u32, Vec<TaggedVarpi>> {
+        let mut out: BTreeMap<u32, Vec<TaggedVarpi>> = BTreeMap::new();
+        for r in &self.records {
+            if let WireRecord::Estimate {
+                agent,
+                k,
+                stage,
+                varpi,
+            } = r
+            {
+                out.entry(self.agent_id(*agent))
+                    .or_default()
+                    .push((*k, *stage, varpi.clone()));
+            }
+        }
+        for rows in out.values_mut() {
+            rows.sort_by_key(|(k, stage, _)| (*k, *stage));
+        }
+        out
+    }
+
+    /// The id of the agent with topology index `index` (`u32::MAX` if the header has none).
+    fn agent_id(&self, index: u32) -> u32 {
+        self.header
+            .agent_ids
+            .get(index as usize)
+            .copied()
+            .unwrap_or(u32::MAX)
+    }
+
+    /// Every public key of the recording (masked mode), keyed by agent id, in file order.
+    pub fn public_keys(&self) -> BTreeMap<u32, Vec<[u8; 32]>> {
+        let mut out: BTreeMap<u32, Vec<[u8; 32]>> = BTreeMap::new();
+        for r in &self.records {
+            if let WireRecord::PublicKey { agent, key } = r {
+                out.entry(self.agent_id(*agent)).or_default().push(*key);
+            }
+        }
+        out
+    }
+
+    /// One agent's table as CSV text: `k, stage, varpi1..varpim`.
+    pub fn varpi_csv(&self, id: u32) -> Option<String> {
+        let tables = self.varpi_tables();
+        let rows = tables.get(&id)?;
+        let m = self.header.dimension as usize;
+        let mut s = String::from("k,stage");
+        for i in 1..=m {
+            s.push_str(&format!(",varpi{i}"));
+        }
+        s.push('\n');
+        for (k, stage, v) in rows {
+            s.push_str(&format!("{k},{stage}"));
+            for x in v {
+                s.push_str(&format!(",{x:?}"));
+            }
+            s.push('\n');
+        }
+        Some(s)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn round_trip_and_truncation() {
+        let header = Header {
+            version: VERSION,
+            run: "r1".into(),
+            dimension: 2,
+            agent_ids: vec![7, 9],
+        };
+        let mut w = RecordingWriter::new(Vec::new(), &header).unwrap();
+        let recs = vec![
+            WireRecord::Estimate {
+                agent: 1,
+                k: 0,
+                stage: 0,
+                varpi: vec![1.0, -0.0],
+            },
+            WireRecord::Tick {
+                kind: 0,
+                k: 0,
+                stage: 0,
+                t: 0.0,
+                t_next: 0.1,
+                s: 0.0,
+                h: 0.1,
+                mu: 1.0,
+            },
+            WireRecord::Done {
+                kind: 0,
+                k: 0,
+                stage: 0,
+                agent: 1,
+                status: 0,
+            },
+            WireRecord::Estimate {
+                agent: 0,
+                k: 0,
+                stage: 1,
+                varpi: vec![f64::MIN_POSITIVE, 3.5],
+            },
+            WireRecord::PublicKey {
+                agent: 1,
+                key: [0xa5; 32],
+            },
+        ];
+        for r in &recs {
+            w.write(r).unwrap();
+        }
+        let mut bytes = w.out;
+        let dir = std::env::temp_dir().join(format!("dptco-rec-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let path = dir.join(FILE_NAME);
+        std::fs::write(&path, &bytes).unwrap();
+        let back = Recording::read(&path).unwrap();
+        assert_eq!(back.header, header);
+        assert_eq!(back.records, recs);
+        let tables = back.varpi_tables();
+        assert_eq!(tables[&9], vec![(0, 0, vec![1.0, -0.0])]);
+        assert_eq!(tables[&7], vec![(0, 1, vec![f64::MIN_POSITIVE, 3.5])]);
+        assert_eq!(back.public_keys()[&9], vec![[0xa5; 32]]);
+        // A crash mid-record leaves a readable prefix.
+        bytes.truncate(bytes.len() - 3);
+        std::fs::write(&path, &bytes).unwrap();
+        assert_eq!(
+            Recording::read(&path).unwrap().records.len(),
+            recs.len() - 1
+        );
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+}

@@ -1,0 +1,743 @@
+//! Scenario files: the public part (`scenario.toml`) and one private file per agent.
+//!
+//! ```text
+//! scenarios/<name>/scenario.toml       public: topology, T, t0, dimension, gains, schedule, end
+//! scenarios/<name>/private/agent-<id>.toml   private to agent <id>: objective, p0, plant, controller
+//! ```
+//!
+//! The coordinator reads only the public file. Agent `i` reads the public file and its own
+//! private file, nothing else. Only the after-run analysis (`summary`) reads every private file.
+//! Every error names the file, the field and what is wrong.
+
+use crate::privacy_spec::{PrivacyMode, PrivacySpec};
+use crate::topology::{self, Topology, TopologyError};
+use dptco_engine::clock::{NaturalClock, Schedule, Spacing};
+use dptco_engine::controller::Controller;
+use dptco_engine::engine::AgentParams;
+use dptco_engine::gains::{GainFn, Horizon};
+use dptco_engine::generator::Scheme;
+use dptco_engine::objective::Objective;
+use dptco_engine::plant::Plant;
+use dptco_engine::stiff::StiffOptions;
+use dptco_engine::tracking::LoopGains;
+use serde::{Deserialize, Serialize};
+use std::path::{Path, PathBuf};
+use thiserror::Error;
+
+/// Name of the public scenario file inside a scenario directory.
+pub const PUBLIC_FILE: &str = "scenario.toml";
+
+/// The longest tick schedule a scenario may ask for (`schedule.max_step` against the span to
+/// `t_end`). The coordinator holds the whole schedule in memory (48 bytes a tick) and a run
+/// takes some 0.3 ms a tick, so longer schedules are refused before anything starts instead of
+/// exhausting memory.
+pub const MAX_TICKS: usize = 10_000_000;
+
+/// A problem with a scenario or private file.
+#[derive(Debug, Error)]
+pub enum ScenarioError {
+    /// The file could not be read.
+    #[error("{file}: cannot read: {cause}")]
+    Io {
+        /// The file.
+        file: PathBuf,
+        /// The cause. Quoted in the message and deliberately not an error `source`, so that
+        /// an error chain printed with `{:#}` does not repeat it.
+        cause: std::io::Error,
+    },
+    /// The file is not valid TOML or does not match the format (the message names the field).
+    #[error("{file}: {message}")]
+    Parse {
+        /// The file.
+        file: PathBuf,
+        /// Parser message, naming the field.
+        message: String,
+    },
+    /// A field has a value that is not allowed.
+    #[error("{file}: field `{field}`: {problem}")]
+    Invalid {
+        /// The file.
+        file: PathBuf,
+        /// The field, dotted (e.g. `objective.a`).
+        field: String,
+        /// What is wrong.
+        problem: String,
+    },
+    /// The topology file is invalid.
+    #[error(transparent)]
+    Topology(#[from] TopologyError),
+}
+
+fn invalid(file: &Path, field: impl Into<String>, problem: impl Into<String>) -> ScenarioError {
+    ScenarioError::Invalid {
+        file: file.to_path_buf(),
+        field: field.into(),
+        problem: problem.into(),
+    }
+}
+
+/// The public gain functions.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Gains {
+    /// Generator gain `alpha(mu)` (class K-infinity).
+    pub alpha: GainFn,
+    /// Section V `alpha_x`.
+    #[serde(default)]
+    pub alpha_x: Option<GainFn>,
+    /// Section V `alpha_s`.
+    #[serde(default)]
+    pub alpha_s: Option<GainFn>,
+    /// Section VI `alpha_xi`.
+    #[serde(default)]
+    pub alpha_xi: Option<GainFn>,
+}
+
+impl Gains {
+    /// The tracking loops' gains.
+    pub fn loop_gains(&self) -> LoopGains {
+        LoopGains {
+            alpha_x: self.alpha_x,
+            alpha_s: self.alpha_s,
+            alpha_xi: self.alpha_xi,
+        }
+    }
+}
+
+/// `[schedule]`: the generator's integrator and the tick spacing.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ScheduleSpec {
+    /// Runge-Kutta scheme (`euler`, `heun`, `rk4`).
+    #[serde(default)]
+    pub scheme: Scheme,
+    /// Largest step: in `s` for `uniform-s`, in `t` for `uniform-t`.
+    #[serde(default = "default_max_step")]
+    pub max_step: f64,
+    /// `uniform-s` (default) or `uniform-t`.
+    #[serde(default)]
+    pub spacing: Spacing,
+}
+
+fn default_max_step() -> f64 {
+    0.1
+}
+
+impl Default for ScheduleSpec {
+    fn default() -> Self {
+        ScheduleSpec {
+            scheme: Scheme::default(),
+            max_step: default_max_step(),
+            spacing: Spacing::default(),
+        }
+    }
+}
+
+/// What happens after the schedule ends.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "kebab-case")]
+pub enum EndPolicy {
+    /// Stop at `t_end` (the paper stops at `T`).
+    #[default]
+    Stop,
+}
+
+/// `[end]`: where the run ends.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct EndSpec {
+    /// End at `t0 + T (1 - eps)`, `0 < eps < 1`.
+    #[serde(default = "default_eps")]
+    pub eps: f64,
+    /// Or where `mu` reaches `mu_max`, whichever comes first.
+    #[serde(default)]
+    pub mu_max: Option<f64>,
+    /// After the end.
+    #[serde(default)]
+    pub policy: EndPolicy,
+}
+
+fn default_eps() -> f64 {
+    1e-3
+}
+
+impl Default for EndSpec {
+    fn default() -> Self {
+        EndSpec {
+            eps: default_eps(),
+            mu_max: None,
+            policy: EndPolicy::Stop,
+        }
+    }
+}
+
+/// `[tracking]`: tolerances of each agent's local stiff integrator.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TrackingSpec {
+    /// Relative tolerance.
+    #[serde(default = "default_rtol")]
+    pub rtol: f64,
+    /// Absolute tolerance.
+    #[serde(default = "default_atol")]
+    pub atol: f64,
+}
+
+fn default_rtol() -> f64 {
+    1e-10
+}
+
+fn default_atol() -> f64 {
+    1e-14
+}
+
+impl Default for TrackingSpec {
+    fn default() -> Self {
+        TrackingSpec {
+            rtol: default_rtol(),
+            atol: default_atol(),
+        }
+    }
+}
+
+/// `[runtime]`: deadlines of the multi-process runtime (milliseconds).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RuntimeSpec {
+    /// How long the coordinator waits for all agents to connect.
+    #[serde(default = "default_connect_ms")]
+    pub connect_timeout_ms: u64,
+    /// How long the coordinator waits for all agents to finish one stage.
+    #[serde(default = "default_stage_ms")]
+    pub stage_timeout_ms: u64,
+}
+
+fn default_connect_ms() -> u64 {
+    30_000
+}
+
+fn default_stage_ms() -> u64 {
+    5_000
+}
+
+impl Default for RuntimeSpec {
+    fn default() -> Self {
+        RuntimeSpec {
+            connect_timeout_ms: default_connect_ms(),
+            stage_timeout_ms: default_stage_ms(),
+        }
+    }
+}
+
+/// The public scenario file, as written.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PublicSpec {
+    /// Scenario name.
+    pub name: String,
+    /// Free text.
+    #[serde(default)]
+    pub description: String,
+    /// Topology file, relative to the scenario directory.
+    pub topology: PathBuf,
+    /// Number of agents the scenario has private files for; a topology with another count
+    /// is refused.
+    #[serde(default)]
+    pub agents: Option<usize>,
+    /// Problem dimension `m`.
+    pub dimension: usize,
+    /// Prescribed time `T > 0`.
+    #[serde(rename = "T")]
+    pub big_t: f64,
+    /// Initial time.
+    #[serde(default)]
+    pub t0: f64,
+    /// Gain functions.
+    pub gains: Gains,
+    /// Generator integrator and tick spacing.
+    #[serde(default)]
+    pub schedule: ScheduleSpec,
+    /// End of the run.
+    #[serde(default)]
+    pub end: EndSpec,
+    /// Local integrator tolerances.
+    #[serde(default)]
+    pub tracking: TrackingSpec,
+    /// Runtime deadlines.
+    #[serde(default)]
+    pub runtime: RuntimeSpec,
+    /// Privacy mode (`plain` by default, or `masked`) and the public mask scale.
+    #[serde(default)]
+    pub privacy: PrivacySpec,
+    /// Folder of the private agent files, relative to the scenario directory.
+    #[serde(default = "default_private_dir")]
+    pub private_dir: PathBuf,
+}
+
+fn default_private_dir() -> PathBuf {
+    PathBuf::from("private")
+}
+
+/// `[generator]` of a private file: the agent's initial generator state.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct GeneratorInit {
+    /// `varpi_i(t0)`.
+    pub varpi0: Vec<f64>,
+    /// `p_i(t0)`; the sum over all agents must be zero.
+    pub p0: Vec<f64>,
+}
+
+/// A private agent file.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PrivateSpec {
+    /// The agent's id in the topology.
+    pub id: u32,
+    /// Local objective `f_i`.
+    pub objective: Objective,
+    /// Initial generator state.
+    pub generator: GeneratorInit,
+    /// Plant (default: none).
+    #[serde(default = "no_plant")]
+    pub plant: Plant,
+    /// Controller (default: none).
+    #[serde(default = "no_controller")]
+    pub controller: Controller,
+}
+
+fn no_plant() -> Plant {
+    Plant::None
+}
+
+fn no_controller() -> Controller {
+    Controller::None
+}
+
+/// Command-line overrides of public fields.
+#[derive(Debug, Clone, Default)]
+pub struct Overrides {
+    /// Another topology file (no rebuild needed).
+    pub topology: Option<PathBuf>,
+    /// Another `eps`.
+    pub eps: Option<f64>,
+    /// Another `mu_max`.
+    pub mu_max: Option<f64>,
+    /// Another `T`.
+    pub big_t: Option<f64>,
+    /// Another largest step.
+    pub max_step: Option<f64>,
+    /// Another scheme.
+    pub scheme: Option<Scheme>,
+    /// Another spacing.
+    pub spacing: Option<Spacing>,
+    /// Another privacy mode.
+    pub privacy: Option<PrivacyMode>,
+    /// Another mask scale.
+    pub mask_scale: Option<f64>,
+}
+
+/// A loaded and validated public scenario with its topology.
+#[derive(Debug, Clone)]
+pub struct Scenario {
+    /// The scenario directory.
+    pub dir: PathBuf,
+    /// The public file's path.
+    pub file: PathBuf,
+    /// The public fields (after overrides).
+    pub spec: PublicSpec,
+    /// The topology file actually used.
+    pub topology_file: PathBuf,
+    /// The validated topology.
+    pub topology: Topology,
+}
+
+fn read(file: &Path) -> Result<String, ScenarioError> {
+    std::fs::read_to_string(file).map_err(|cause| ScenarioError::Io {
+        file: file.to_path_buf(),
+        cause,
+    })
+}
+
+fn parse<T: serde::de::DeserializeOwned>(file: &Path, text: &str) -> Result<T, ScenarioError> {
+    toml::from_str(text).map_err(|e| ScenarioError::Parse {
+        file: file.to_path_buf(),
+        message: e.to_string().trim_end().to_string(),
+    })
+}
+
+fn check_vec(file: &Path, field: &str, v: &[f64], m: usize) -> Result<(), ScenarioError> {
+    if v.len() != m {
+        return Err(invalid(
+            file,
+            field,
+            format!("has length {}, expected the dimension {m}", v.len()),
+        ));
+    }
+    if let Some(i) = v.iter().position(|x| !x.is_finite()) {
+        return Err(invalid(file, field, format!("entry {i} is not finite")));
+    }
+    Ok(())
+}
+
+/// Parse and validate the text of a public scenario file, without loading its topology;
+/// `file` names it in errors. [`Scenario::load`] does this and then applies the overrides.
+pub fn parse_public(file: &Path, text: &str) -> Result<PublicSpec, ScenarioError> {
+    let spec: PublicSpec = parse(file, text)?;
+    validate_public(file, &spec)?;
+    Ok(spec)
+}
+
+impl Scenario {
+    /// Load `dir/scenario.toml` and its topology, apply overrides and validate.
+    pub fn load(dir: &Path, overrides: &Overrides) -> Result<Scenario, ScenarioError> {
+        let file = dir.join(PUBLIC_FILE);
+        let mut spec: PublicSpec = parse(&file, &read(&file)?)?;
+        if let Some(e) = overrides.eps {
+            spec.end.eps = e;
+        }
+        if let Some(m) = overrides.mu_max {
+            spec.end.mu_max = Some(m);
+        }
+        if let Some(t) = overrides.big_t {
+            spec.big_t = t;
+        }
+        if let Some(h) = overrides.max_step {
+            spec.schedule.max_step = h;
+        }
+        if let Some(s) = overrides.scheme {
+            spec.schedule.scheme = s;
+        }
+        if let Some(s) = overrides.spacing {
+            spec.schedule.spacing = s;
+        }
+        if let Some(mode) = overrides.privacy {
+            spec.privacy.mode = mode;
+        }
+        if let Some(scale) = overrides.mask_scale {
+            spec.privacy.mask_scale = scale;
+        }
+        validate_public(&file, &spec)?;
+        let topology_file = match &overrides.topology {
+            Some(p) => p.clone(),
+            None => dir.join(&spec.topology),
+        };
+        let topology = topology::load(&topology_file)?;
+        if let Some(n) = spec.agents {
+            if topology.n() != n {
+                return Err(invalid(
+                    &topology_file,
+                    "agents",
+                    format!(
+                        "the topology has {} agents but scenario {} is written for {n}",
+                        topology.n(),
+                        file.display()
+                    ),
+                ));
+            }
+        }
+        let scenario = Scenario {
+            dir: dir.to_path_buf(),
+            file,
+            spec,
+            topology_file,
+            topology,
+        };
+        scenario.check_schedule_length()?;
+        Ok(scenario)
+    }
+
+    /// Refuses an end that rounds to `t0 + T` (where `mu` is infinite) and a schedule longer
+    /// than [`MAX_TICKS`] (or without a finite length).
+    fn check_schedule_length(&self) -> Result<(), ScenarioError> {
+        let h = self.horizon();
+        // Also refuses a NaN end.
+        if self.t_end().partial_cmp(&(h.t0 + h.big_t)) != Some(std::cmp::Ordering::Less) {
+            return Err(invalid(
+                &self.file,
+                "end.eps",
+                format!(
+                    "{:?} is too small for T = {:?} and t0 = {:?}: t_end rounds to t0 + T, where mu is infinite",
+                    self.spec.end.eps, h.big_t, h.t0
+                ),
+            ));
+        }
+        let s_end = self.clock().s_of_t(self.t_end());
+        if !s_end.is_finite() {
+            return Err(invalid(
+                &self.file,
+                "gains.alpha",
+                format!(
+                    "the natural clock s(t) = int alpha(mu) dt overflows before t_end = {:?} (s = {s_end:?}): use a smaller gain or a larger end.eps",
+                    self.t_end()
+                ),
+            ));
+        }
+        let s = &self.spec.schedule;
+        let ticks = Schedule::tick_count(&self.clock(), self.t_end(), s.max_step, s.spacing);
+        if ticks.is_finite() && ticks <= MAX_TICKS as f64 {
+            return Ok(());
+        }
+        Err(invalid(
+            &self.file,
+            "schedule.max_step",
+            format!(
+                "{:?} gives {ticks:e} ticks to t_end = {:?}; at most {MAX_TICKS} are supported (use a larger step or a larger end.eps)",
+                s.max_step,
+                self.t_end()
+            ),
+        ))
+    }
+
+    /// Prescribed time and initial time.
+    pub fn horizon(&self) -> Horizon {
+        Horizon {
+            big_t: self.spec.big_t,
+            t0: self.spec.t0,
+        }
+    }
+
+    /// The generator's natural clock.
+    pub fn clock(&self) -> NaturalClock {
+        NaturalClock {
+            alpha: self.spec.gains.alpha,
+            horizon: self.horizon(),
+        }
+    }
+
+    /// `t_end = min(t0 + T (1 - eps), time where mu = mu_max)`.
+    pub fn t_end(&self) -> f64 {
+        let h = self.horizon();
+        let by_eps = h.t0 + h.big_t * (1.0 - self.spec.end.eps);
+        match self.spec.end.mu_max {
+            Some(mu_max) => by_eps.min(h.t_of_mu(mu_max)),
+            None => by_eps,
+        }
+    }
+
+    /// The tick schedule.
+    pub fn schedule(&self) -> Schedule {
+        Schedule::build(
+            &self.clock(),
+            self.t_end(),
+            self.spec.schedule.max_step,
+            self.spec.schedule.spacing,
+        )
+    }
+
+    /// The plain parameter values of agent `private.id`'s engine: its private file, its place
+    /// in the topology and the public gains, clock and tolerances.
+    pub fn agent_params(&self, private: &PrivateSpec) -> Result<AgentParams, ScenarioError> {
+        let index = self.topology.index_of(private.id).ok_or_else(|| {
+            invalid(
+                &self.private_file(private.id),
+                "id",
+                format!("agent {} is not in the topology", private.id),
+            )
+        })?;
+        Ok(AgentParams {
+            id: private.id,
+            index,
+            neighbours: self.topology.neighbours(index).to_vec(),
+            scheme: self.spec.schedule.scheme,
+            objective: private.objective.clone(),
+            varpi0: private.generator.varpi0.clone(),
+            p0: private.generator.p0.clone(),
+            plant: private.plant.clone(),
+            controller: private.controller.clone(),
+            loop_gains: self.spec.gains.loop_gains(),
+            clock: self.clock(),
+            t0: self.spec.t0,
+            stiff: StiffOptions {
+                rtol: self.spec.tracking.rtol.into(),
+                atol: self.spec.tracking.atol.into(),
+                ..StiffOptions::default()
+            },
+        })
+    }
+
+    /// Path of agent `id`'s private file.
+    pub fn private_file(&self, id: u32) -> PathBuf {
+        self.dir
+            .join(&self.spec.private_dir)
+            .join(format!("agent-{id}.toml"))
+    }
+
+    /// Load and validate agent `id`'s private file (the only private file agent `id` reads).
+    pub fn load_private(&self, id: u32) -> Result<PrivateSpec, ScenarioError> {
+        let file = self.private_file(id);
+        self.parse_private(&file, id, &read(&file)?)
+    }
+
+    /// Parse and validate the text of agent `id`'s private file against this scenario; `file`
+    /// names it in errors.
+    pub fn parse_private(
+        &self,
+        file: &Path,
+        id: u32,
+        text: &str,
+    ) -> Result<PrivateSpec, ScenarioError> {
+        let private: PrivateSpec = parse(file, text)?;
+        self.validate_private(file, id, &private)?;
+        Ok(private)
+    }
+
+    /// Load every agent's private file (after-run analysis and the in-process simulator only),
+    /// and check that the initial `p_i` sum to zero.
+    pub fn load_all_private(&self) -> Result<Vec<PrivateSpec>, ScenarioError> {
+        let all: Vec<PrivateSpec> = self
+            .topology
+            .agents()
+            .iter()
+            .map(|&id| self.load_private(id))
+            .collect::<Result<_, _>>()?;
+        let m = self.spec.dimension;
+        for c in 0..m {
+            let sum: f64 = all.iter().map(|a| a.generator.p0[c]).sum();
+            let scale: f64 = all
+                .iter()
+                .map(|a| a.generator.p0[c].abs())
+                .sum::<f64>()
+                .max(1.0);
+            if sum.abs() > 1e-9 * scale {
+                return Err(invalid(
+                    &self.dir.join(&self.spec.private_dir),
+                    format!("generator.p0[{c}]"),
+                    format!("the initial p_i must sum to zero over all agents (Proposition prop:sol); component {c} sums to {sum:e}"),
+                ));
+            }
+        }
+        Ok(all)
+    }
+
+    fn validate_private(&self, file: &Path, id: u32, p: &PrivateSpec) -> Result<(), ScenarioError> {
+        let m = self.spec.dimension;
+        if p.id != id {
+            return Err(invalid(
+                file,
+                "id",
+                format!("is {} but the file belongs to agent {id}", p.id),
+            ));
+        }
+        p.objective
+            .validate(m)
+            .map_err(|e| invalid(file, format!("objective.{}", e.field), e.problem))?;
+        check_vec(file, "generator.varpi0", &p.generator.varpi0, m)?;
+        check_vec(file, "generator.p0", &p.generator.p0, m)?;
+        p.plant
+            .validate(m)
+            .map_err(|e| invalid(file, format!("plant.{}", e.field), e.problem))?;
+        p.controller
+            .validate(p.plant.order())
+            .map_err(|e| invalid(file, format!("controller.{}", e.field), e.problem))?;
+        let g = &self.spec.gains;
+        let need = |gain: Option<GainFn>, name: &str| match gain {
+            Some(_) => Ok(()),
+            None => Err(invalid(
+                &self.file,
+                format!("gains.{name}"),
+                format!("agent {id}'s controller needs this gain function"),
+            )),
+        };
+        match (&p.plant, &p.controller) {
+            (Plant::None, Controller::None) => {}
+            (Plant::Chain { .. } | Plant::EulerLagrange2Link { .. }, Controller::RobustSliding { .. }) => {
+                need(g.alpha_x, "alpha_x")?;
+                need(g.alpha_s, "alpha_s")?;
+            }
+            (Plant::StrictFeedback { .. }, Controller::AdaptiveBackstepping { .. }) => need(g.alpha_xi, "alpha_xi")?,
+            _ => return Err(invalid(file, "controller.design", "does not fit the plant model (none/none, chain or euler-lagrange-2link with robust-sliding, strict-feedback with adaptive-backstepping)")),
+        }
+        Ok(())
+    }
+}
+
+fn validate_public(file: &Path, s: &PublicSpec) -> Result<(), ScenarioError> {
+    if s.dimension == 0 || s.dimension > dptco_engine::MAX_DIMENSION {
+        return Err(invalid(
+            file,
+            "dimension",
+            format!("must be between 1 and {}", dptco_engine::MAX_DIMENSION),
+        ));
+    }
+    if !(s.big_t.is_finite() && s.big_t > 0.0) {
+        return Err(invalid(file, "T", "must be finite and positive"));
+    }
+    if !s.t0.is_finite() {
+        return Err(invalid(file, "t0", "must be finite"));
+    }
+    if !(s.end.eps > 0.0 && s.end.eps < 1.0) {
+        return Err(invalid(
+            file,
+            "end.eps",
+            format!("must lie in (0, 1), got {}", s.end.eps),
+        ));
+    }
+    if let Some(mu_max) = s.end.mu_max {
+        if !(mu_max.is_finite() && mu_max > 1.0 / s.big_t) {
+            return Err(invalid(
+                file,
+                "end.mu_max",
+                "must be finite and above mu(t0) = 1/T",
+            ));
+        }
+    }
+    if !(s.schedule.max_step.is_finite() && s.schedule.max_step > 0.0) {
+        return Err(invalid(
+            file,
+            "schedule.max_step",
+            "must be finite and positive",
+        ));
+    }
+    if !s.gains.alpha.is_class_k_infinity() {
+        return Err(invalid(
+            file,
+            "gains.alpha",
+            format!(
+                "{} is not a class K-infinity function",
+                s.gains.alpha.describe()
+            ),
+        ));
+    }
+    for (name, g) in [("alpha_x", s.gains.alpha_x), ("alpha_xi", s.gains.alpha_xi)] {
+        if let Some(g) = g {
+            if !g.is_class_k_infinity() {
+                return Err(invalid(
+                    file,
+                    format!("gains.{name}"),
+                    format!("{} is not a class K-infinity function", g.describe()),
+                ));
+            }
+        }
+    }
+    if let Some(g) = s.gains.alpha_s {
+        g.check_parameters()
+            .map_err(|p| invalid(file, "gains.alpha_s", p))?;
+    }
+    if !(s.tracking.rtol > 0.0
+        && s.tracking.rtol < 1.0
+        && s.tracking.atol > 0.0
+        && s.tracking.atol.is_finite())
+    {
+        return Err(invalid(
+            file,
+            "tracking.rtol",
+            "rtol must lie in (0, 1) and atol be finite and positive",
+        ));
+    }
+    if !(s.privacy.mask_scale.is_finite() && s.privacy.mask_scale > 0.0) {
+        return Err(invalid(
+            file,
+            "privacy.mask_scale",
+            format!("must be finite and positive, got {}", s.privacy.mask_scale),
+        ));
+    }
+    if s.runtime.stage_timeout_ms == 0 || s.runtime.connect_timeout_ms == 0 {
+        return Err(invalid(
+            file,
+            "runtime.stage_timeout_ms",
+            "deadlines must be positive",
+        ));
+    }
+    Ok(())
+}

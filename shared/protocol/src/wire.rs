@@ -1,0 +1,248 @@
+//! Fixed-layout messages exchanged between the clock coordinator and the agent processes.
+//!
+//! Three kinds of message cross a process boundary in every run:
+//!
+//! * [`Tick`]: coordinator -> every agent, the clock of a lockstep round;
+//! * [`Done`]: every agent -> coordinator, the end of a round (and the start-up handshake);
+//! * an agent's estimate vector `varpi` as an `[f64]` slice of the run's dimension, preceded by
+//!   an [`EstimateHeader`], from an agent to its graph neighbours.
+//!
+//! In the masked privacy mode ([`dptco_privacy::masks`]) a fourth one does, once per agent before the
+//! first tick: [`PublicKey`], an agent's X25519 public key, to its graph neighbours.
+//!
+//! Every type is `#[repr(C)]`, has no padding bytes (checked at compile time) and carries a
+//! stable `type_name`, so that independently built binaries agree on the layout. Apart from the
+//! `varpi` slice and the public key, the fields hold only round bookkeeping: tick timing, round
+//! tags, agent indices, message kinds and status codes. No type has room for objective data
+//! (cost parameters, gradients, local constraints); keep it that way, it is a privacy
+//! requirement.
+
+use iceoryx2_bb_derive_macros::ZeroCopySend;
+use iceoryx2_bb_elementary_traits::zero_copy_send::ZeroCopySend;
+
+/// What a [`Tick`] asks the agents to do, stored in [`Tick::kind`].
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+#[repr(u32)]
+pub enum TickKind {
+    /// Run the round `(k, stage)` described by the tick.
+    Run = 0,
+    /// The run ended normally: leave the round loop.
+    Stop = 1,
+    /// The run was aborted (an agent failed, died or timed out): leave at once.
+    Abort = 2,
+    /// Start-up barrier: every agent is connected, agents may publish their initial estimate.
+    /// Consumed by the transport during start-up, never handed to the round loop.
+    Connected = 3,
+}
+
+impl TickKind {
+    /// Decodes a raw [`Tick::kind`] value; `None` for an unknown value.
+    pub fn from_u32(value: u32) -> Option<Self> {
+        match value {
+            0 => Some(Self::Run),
+            1 => Some(Self::Stop),
+            2 => Some(Self::Abort),
+            3 => Some(Self::Connected),
+            _ => None,
+        }
+    }
+}
+
+/// One tick of the coordinator's clock, broadcast to every agent.
+///
+/// The tick covers the time interval `[t, t_next]`; `s` is the natural-clock value at `t`, `h`
+/// the step in `s` over the tick and `mu` the value `mu(t)`. Round `(k, stage)` is the tag that
+/// agents use for the estimates they read during this tick.
+#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
+#[repr(C)]
+#[type_name("dptco.wire.Tick.v1")]
+pub struct Tick {
+    /// Raw [`TickKind`] value.
+    pub kind: u32,
+    /// Stage of the round within iteration `k`.
+    pub stage: u32,
+    /// Iteration index of the round.
+    pub k: u64,
+    /// Start time of the tick.
+    pub t: f64,
+    /// End time of the tick.
+    pub t_next: f64,
+    /// Natural-clock value at `t`.
+    pub s: f64,
+    /// Step in natural-clock time over the tick.
+    pub h: f64,
+    /// Time-varying gain `mu(t)`.
+    pub mu: f64,
+}
+
+impl Tick {
+    /// A [`TickKind::Stop`] tick sent after the last round `k`.
+    pub fn stop(k: u64) -> Self {
+        Self::control(TickKind::Stop, k)
+    }
+
+    /// A [`TickKind::Abort`] tick sent during or after round `k`.
+    pub fn abort(k: u64) -> Self {
+        Self::control(TickKind::Abort, k)
+    }
+
+    /// A tick of the given kind at iteration `k`, with all timing fields zero.
+    pub fn control(kind: TickKind, k: u64) -> Self {
+        Self {
+            kind: kind as u32,
+            k,
+            ..Self::default()
+        }
+    }
+
+    /// The decoded kind; `None` if [`Tick::kind`] holds an unknown value.
+    pub fn kind(&self) -> Option<TickKind> {
+        TickKind::from_u32(self.kind)
+    }
+}
+
+/// User header of every estimate sample: the round tag and the sender.
+///
+/// The payload that follows is the sender's `varpi` of the run's dimension, valid for round
+/// `(k, stage)`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Default, ZeroCopySend)]
+#[repr(C)]
+#[type_name("dptco.wire.EstimateHeader.v1")]
+pub struct EstimateHeader {
+    /// Iteration index of the round the estimate is valid for.
+    pub k: u64,
+    /// Stage of that round.
+    pub stage: u32,
+    /// Index of the sending agent.
+    pub agent: u32,
+}
+
+impl EstimateHeader {
+    /// The round tag `(k, stage)`, ordered lexicographically.
+    pub fn tag(&self) -> (u64, u32) {
+        (self.k, self.stage)
+    }
+}
+
+/// What a [`Done`] message reports, stored in [`Done::kind`].
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+#[repr(u32)]
+pub enum DoneKind {
+    /// The agent finished round `(k, stage)`.
+    Round = 0,
+    /// Start-up: the agent has opened every service and created every port.
+    Hello = 1,
+    /// Start-up: the agent has published its initial estimate and waits for the first tick.
+    Ready = 2,
+}
+
+impl DoneKind {
+    /// Decodes a raw [`Done::kind`] value; `None` for an unknown value.
+    pub fn from_u32(value: u32) -> Option<Self> {
+        match value {
+            0 => Some(Self::Round),
+            1 => Some(Self::Hello),
+            2 => Some(Self::Ready),
+            _ => None,
+        }
+    }
+}
+
+/// Message from an agent to the coordinator: a round finished, or a start-up step.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Default, ZeroCopySend)]
+#[repr(C)]
+#[type_name("dptco.wire.Done.v1")]
+pub struct Done {
+    /// Iteration index of the finished round (0 for start-up messages).
+    pub k: u64,
+    /// Stage of the finished round (0 for start-up messages).
+    pub stage: u32,
+    /// Index of the reporting agent.
+    pub agent: u32,
+    /// [`Done::STATUS_OK`], or a non-zero error code chosen by the agent.
+    pub status: u32,
+    /// Raw [`DoneKind`] value.
+    pub kind: u32,
+}
+
+impl Done {
+    /// Status of a round that succeeded.
+    pub const STATUS_OK: u32 = 0;
+
+    /// The decoded kind; `None` if [`Done::kind`] holds an unknown value.
+    pub fn kind(&self) -> Option<DoneKind> {
+        DoneKind::from_u32(self.kind)
+    }
+
+    /// The round tag `(k, stage)`, ordered lexicographically.
+    pub fn tag(&self) -> (u64, u32) {
+        (self.k, self.stage)
+    }
+}
+
+/// An agent's X25519 public key (masked privacy mode only), sent once on its own key service
+/// after the start-up barrier and before the agent announces itself ready. A public key reveals
+/// nothing about the agent's objective or its secret key.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Default, ZeroCopySend)]
+#[repr(C)]
+#[type_name("dptco.wire.PublicKey.v1")]
+pub struct PublicKey {
+    /// Index of the sending agent.
+    pub agent: u32,
+    /// The X25519 public key (Montgomery u-coordinate, little-endian).
+    pub key: [u8; 32],
+}
+
+const _: () = assert!(core::mem::size_of::<Tick>() == 2 * 4 + 8 + 5 * 8);
+const _: () = assert!(core::mem::size_of::<PublicKey>() == 4 + 32);
+const _: () = assert!(core::mem::size_of::<EstimateHeader>() == 8 + 2 * 4);
+const _: () = assert!(core::mem::size_of::<Done>() == 8 + 4 * 4);
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn kinds_round_trip() {
+        for kind in [
+            TickKind::Run,
+            TickKind::Stop,
+            TickKind::Abort,
+            TickKind::Connected,
+        ] {
+            assert_eq!(TickKind::from_u32(kind as u32), Some(kind));
+        }
+        for kind in [DoneKind::Round, DoneKind::Hello, DoneKind::Ready] {
+            assert_eq!(DoneKind::from_u32(kind as u32), Some(kind));
+        }
+        assert_eq!(TickKind::from_u32(4), None);
+        assert_eq!(DoneKind::from_u32(3), None);
+    }
+
+    #[test]
+    fn control_ticks_carry_no_timing() {
+        let tick = Tick::abort(7);
+        assert_eq!(tick.kind(), Some(TickKind::Abort));
+        assert_eq!(tick.k, 7);
+        assert_eq!(
+            (tick.t, tick.t_next, tick.s, tick.h, tick.mu),
+            (0.0, 0.0, 0.0, 0.0, 0.0)
+        );
+    }
+
+    #[test]
+    fn type_names_are_stable() {
+        unsafe {
+            assert_eq!(<Tick as ZeroCopySend>::type_name(), "dptco.wire.Tick.v1");
+            assert_eq!(
+                <EstimateHeader as ZeroCopySend>::type_name(),
+                "dptco.wire.EstimateHeader.v1"
+            );
+            assert_eq!(<Done as ZeroCopySend>::type_name(), "dptco.wire.Done.v1");
+            assert_eq!(
+                <PublicKey as ZeroCopySend>::type_name(),
+                "dptco.wire.PublicKey.v1"
+            );
+        }
+    }
+}
