@@ -6,7 +6,7 @@
 
 use crate::cli::RunArgs;
 use anyhow::{Context, Result};
-use dptco_formats::output::{self, FailureSummary, RunRecord};
+use dptco_formats::output::{self, Failure, RunRecord};
 use dptco_formats::scenario::Scenario;
 use dptco_iox::ipc::{CoordinatorLink, LinkOptions, RoundError, RunConfig};
 use dptco_protocol::simulate::tick_info;
@@ -83,7 +83,7 @@ pub fn run(args: &RunArgs) -> Result<()> {
             if let Err(e) = link.wait_round(info.k, stage, Instant::now() + stage_timeout) {
                 let message = describe(&e, &id_of);
                 tracing::error!(tick = k, stage, "{message}; stopping the run for everyone");
-                failure = Some(FailureSummary {
+                failure = Some(Failure {
                     agent: failed_agent(&e).map(id_of).unwrap_or(u32::MAX),
                     tick: info.k,
                     stage,

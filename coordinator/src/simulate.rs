@@ -2,7 +2,7 @@
 
 use crate::cli::SimulateArgs;
 use anyhow::{Context, Result};
-use dptco_formats::output::{self, AgentOutcome, FailureSummary, RunRecord, TrajectoryWriter};
+use dptco_formats::output::{self, AgentOutcome, Failure, RunRecord, TrajectoryWriter};
 use dptco_formats::scenario::Scenario;
 use dptco_protocol::simulate;
 use std::time::Instant;
@@ -53,7 +53,7 @@ pub fn run(args: &SimulateArgs) -> Result<()> {
         .enumerate()
         .map(|(i, p)| AgentOutcome::from_rows(p.id, &sim.rows[i], sim.peak_u[i]))
         .collect();
-    let failure = sim.failure.as_ref().map(|f| FailureSummary {
+    let failure = sim.failure.as_ref().map(|f| Failure {
         agent: f.agent,
         tick: f.k,
         stage: f.stage,

@@ -172,9 +172,12 @@ pub enum Spacing {
     UniformT,
 }
 
-/// One tick of the schedule: the interval `[t, t_next]`, i.e. `[s, s + h]`.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct TickTimes {
+/// One tick of the schedule: the interval `[t, t_next]`, i.e. `[s, s + h]`. The one tick type
+/// of the whole system: the clock broadcasts it (with a stage, as a round), the engine steps
+/// with it and recordings keep it; only the wire has its own `#[repr(C)]` form, converted in
+/// one place.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+pub struct Tick {
     /// Tick number, from 0.
     pub k: u64,
     /// Start time.
@@ -193,7 +196,7 @@ pub struct TickTimes {
 #[derive(Debug, Clone, PartialEq)]
 pub struct Schedule {
     /// The ticks, in order; the last one ends at `t_end`.
-    pub ticks: Vec<TickTimes>,
+    pub ticks: Vec<Tick>,
     /// End time of the schedule.
     pub t_end: f64,
 }
@@ -231,7 +234,7 @@ impl Schedule {
                     } else {
                         clock.t_of_s((k + 1) as f64 * h)
                     };
-                    ticks.push(TickTimes {
+                    ticks.push(Tick {
                         k,
                         t,
                         t_next,
@@ -254,7 +257,7 @@ impl Schedule {
                         t0 + (k + 1) as f64 * dt
                     };
                     let s_next = clock.s_of_t(t_next);
-                    ticks.push(TickTimes {
+                    ticks.push(Tick {
                         k,
                         t,
                         t_next,

@@ -2,10 +2,10 @@
 //! stage (one exchange round) at a time. Pure state updates: no I/O, no IPC.
 //!
 //! The multi-process runtime and the in-process simulator both drive this type with the same
-//! [`TickInfo`] values and the same neighbour values, so they perform the same floating-point
+//! [`Tick`] values and stage numbers and the same neighbour values, so they perform the same floating-point
 //! operations.
 
-use crate::clock::NaturalClock;
+use crate::clock::{NaturalClock, Tick};
 use crate::controller::Controller;
 use crate::generator::{DenseOutput, Generator, Scheme};
 use crate::objective::Objective;
@@ -13,25 +13,6 @@ use crate::plant::Plant;
 use crate::stiff::StiffOptions;
 use crate::tracking::{LoopGains, Reference, TrackingError, TrackingLoop};
 use thiserror::Error;
-
-/// One exchange round, as the clock announces it.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct TickInfo {
-    /// Tick number.
-    pub k: u64,
-    /// Stage within the tick (0-based).
-    pub stage: u32,
-    /// Tick start time.
-    pub t: f64,
-    /// Tick end time.
-    pub t_next: f64,
-    /// Natural clock at the tick start.
-    pub s: f64,
-    /// Step in `s`.
-    pub h: f64,
-    /// `mu(t)` at the tick start.
-    pub mu: f64,
-}
 
 /// One logged instant of an agent: the columns of its trajectory file.
 #[derive(Debug, Clone, PartialEq)]
@@ -261,11 +242,12 @@ impl AgentEngine {
         self.tracking.is_quasi_steady()
     }
 
-    /// Compute one stage from the neighbours' values at this stage point (in the order of
-    /// [`Self::neighbours`]).
+    /// Compute stage `stage` of `tick` from the neighbours' values at this stage point (in the
+    /// order of [`Self::neighbours`]).
     pub fn stage(
         &mut self,
-        tick: &TickInfo,
+        tick: &Tick,
+        stage: u32,
         neighbour_varpi: &[&[f64]],
     ) -> Result<StageOutcome, EngineError> {
         if neighbour_varpi.len() != self.neighbours.len() {
@@ -275,9 +257,9 @@ impl AgentEngine {
             });
         }
         let stages = self.generator.scheme().stages();
-        if tick.stage as usize >= stages {
+        if stage as usize >= stages {
             return Err(EngineError::BadStage {
-                stage: tick.stage,
+                stage,
                 stages,
             });
         }
@@ -289,11 +271,11 @@ impl AgentEngine {
             .collect();
         let done = self
             .generator
-            .stage(tick.stage as usize, tick.h, &inputs, &self.objective);
+            .stage(stage as usize, tick.h, &inputs, &self.objective);
         if !self.generator.is_finite() {
             return Err(EngineError::NonFinite {
                 k: tick.k,
-                stage: tick.stage,
+                stage,
                 what: "generator state",
             });
         }
@@ -301,12 +283,17 @@ impl AgentEngine {
             return Ok(StageOutcome::Continue);
         }
         let dense = self.generator.finish_step(tick.h);
-        let row = self.complete_tick(tick, &dense)?;
+        let row = self.complete_tick(tick, stage, &dense)?;
         self.last_row = row.clone();
         Ok(StageOutcome::TickComplete(row))
     }
 
-    fn complete_tick(&mut self, tick: &TickInfo, dense: &DenseOutput) -> Result<Row, EngineError> {
+    fn complete_tick(
+        &mut self,
+        tick: &Tick,
+        stage: u32,
+        dense: &DenseOutput,
+    ) -> Result<Row, EngineError> {
         let reference = Reference {
             dense,
             clock: &self.clock,
@@ -340,7 +327,7 @@ impl AgentEngine {
         if !finite {
             return Err(EngineError::NonFinite {
                 k: tick.k,
-                stage: tick.stage,
+                stage,
                 what: "output or input",
             });
         }

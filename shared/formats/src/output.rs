@@ -255,9 +255,10 @@ pub struct AgentSummary {
     pub max_abs_u: f64,
 }
 
-/// An agent failure as recorded in the summary.
+/// An agent failure: which agent stopped the run, at which round, and why. The one failure
+/// type of the system: the coordinator, the simulator and `summary.json` all use it.
 #[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
-pub struct FailureSummary {
+pub struct Failure {
     /// Agent id.
     pub agent: u32,
     /// Tick.
@@ -301,7 +302,7 @@ pub struct RunRecord {
     /// Wall time of the run.
     pub wall_seconds: f64,
     /// The agent that stopped the run, if any.
-    pub failure: Option<FailureSummary>,
+    pub failure: Option<Failure>,
     /// Absolute path of the scenario directory, so that after-run tools (`coordinator
     /// report`) find the scenario by themselves (absent from older summaries).
     #[serde(default)]
@@ -322,7 +323,7 @@ impl RunRecord {
         ticks: usize,
         rounds: usize,
         wall_seconds: f64,
-        failure: Option<FailureSummary>,
+        failure: Option<Failure>,
     ) -> Self {
         let spectrum = scenario.topology.spectrum();
         RunRecord {

@@ -7,8 +7,7 @@
 //! pair from the operating system's random source, and its mask of `p_i(t0)` is derived with
 //! the same code as in an agent process ([`dptco_privacy::masks::agent_mask`]).
 
-use dptco_engine::clock::Schedule;
-use dptco_engine::engine::{AgentEngine, EngineError, Row, StageOutcome, TickInfo};
+use dptco_engine::engine::{AgentEngine, EngineError, Row, StageOutcome};
 use dptco_formats::scenario::{PrivateSpec, Scenario};
 use dptco_privacy::masks::{self as privacy, KeyPair};
 
@@ -38,20 +37,6 @@ pub struct Simulation {
     pub peak_u: Vec<f64>,
     /// Set when an agent stopped the run; `rows` then end at the last finite state.
     pub failure: Option<AgentFailure>,
-}
-
-/// The [`TickInfo`] of stage `stage` of tick `k` of a schedule.
-pub fn tick_info(schedule: &Schedule, k: usize, stage: u32) -> TickInfo {
-    let tt = &schedule.ticks[k];
-    TickInfo {
-        k: tt.k,
-        stage,
-        t: tt.t,
-        t_next: tt.t_next,
-        s: tt.s,
-        h: tt.h,
-        mu: tt.mu,
-    }
 }
 
 /// Build every agent's engine (index order).
@@ -131,7 +116,7 @@ pub fn run_with_keys(
     let mut failure = None;
     'outer: for k in 0..schedule.len() {
         for stage in 0..stages {
-            let tick = tick_info(&schedule, k, stage);
+            let tick = schedule.ticks[k];
             let board: Vec<Vec<f64>> = engines.iter().map(|e| e.published().to_vec()).collect();
             for (i, engine) in engines.iter_mut().enumerate() {
                 let inputs: Vec<&[f64]> = engine
@@ -139,7 +124,7 @@ pub fn run_with_keys(
                     .iter()
                     .map(|(j, _)| board[*j].as_slice())
                     .collect();
-                match engine.stage(&tick, &inputs) {
+                match engine.stage(&tick, stage, &inputs) {
                     Ok(StageOutcome::Continue) => {}
                     Ok(StageOutcome::TickComplete(row)) => {
                         on_row(i, &row);

@@ -2,7 +2,7 @@
 //!
 //! Three kinds of message cross a process boundary in every run:
 //!
-//! * [`Tick`]: coordinator -> every agent, the clock of a lockstep round;
+//! * [`WireTick`]: coordinator -> every agent, the clock of a lockstep round;
 //! * [`Done`]: every agent -> coordinator, the end of a round (and the start-up handshake);
 //! * an agent's estimate vector `varpi` as an `[f64]` slice of the run's dimension, preceded by
 //!   an [`EstimateHeader`], from an agent to its graph neighbours.
@@ -17,10 +17,13 @@
 //! (cost parameters, gradients, local constraints); keep it that way, it is a privacy
 //! requirement.
 
+use crate::tag::Tag;
+use dptco_engine::clock::Tick;
+use dptco_engine::engine::EngineError;
 use iceoryx2_bb_derive_macros::ZeroCopySend;
 use iceoryx2_bb_elementary_traits::zero_copy_send::ZeroCopySend;
 
-/// What a [`Tick`] asks the agents to do, stored in [`Tick::kind`].
+/// What a [`WireTick`] asks the agents to do, stored in [`WireTick::kind`].
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
 #[repr(u32)]
 pub enum TickKind {
@@ -36,7 +39,7 @@ pub enum TickKind {
 }
 
 impl TickKind {
-    /// Decodes a raw [`Tick::kind`] value; `None` for an unknown value.
+    /// Decodes a raw [`WireTick::kind`] value; `None` for an unknown value.
     pub fn from_u32(value: u32) -> Option<Self> {
         match value {
             0 => Some(Self::Run),
@@ -56,7 +59,7 @@ impl TickKind {
 #[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
 #[repr(C)]
 #[type_name("dptco.wire.Tick.v1")]
-pub struct Tick {
+pub struct WireTick {
     /// Raw [`TickKind`] value.
     pub kind: u32,
     /// Stage of the round within iteration `k`.
@@ -75,7 +78,7 @@ pub struct Tick {
     pub mu: f64,
 }
 
-impl Tick {
+impl WireTick {
     /// A [`TickKind::Stop`] tick sent after the last round `k`.
     pub fn stop(k: u64) -> Self {
         Self::control(TickKind::Stop, k)
@@ -95,9 +98,40 @@ impl Tick {
         }
     }
 
-    /// The decoded kind; `None` if [`Tick::kind`] holds an unknown value.
+    /// The decoded kind; `None` if [`WireTick::kind`] holds an unknown value.
     pub fn kind(&self) -> Option<TickKind> {
         TickKind::from_u32(self.kind)
+    }
+
+    /// The [`TickKind::Run`] message of round `(tick.k, stage)`.
+    pub fn round(tick: &Tick, stage: u32) -> Self {
+        Self {
+            kind: TickKind::Run as u32,
+            stage,
+            k: tick.k,
+            t: tick.t,
+            t_next: tick.t_next,
+            s: tick.s,
+            h: tick.h,
+            mu: tick.mu,
+        }
+    }
+
+    /// The tick this message carries (its timing fields).
+    pub fn tick(&self) -> Tick {
+        Tick {
+            k: self.k,
+            t: self.t,
+            t_next: self.t_next,
+            s: self.s,
+            h: self.h,
+            mu: self.mu,
+        }
+    }
+
+    /// The round tag `(k, stage)`.
+    pub fn tag(&self) -> Tag {
+        Tag::new(self.k, self.stage)
     }
 }
 
@@ -118,9 +152,9 @@ pub struct EstimateHeader {
 }
 
 impl EstimateHeader {
-    /// The round tag `(k, stage)`, ordered lexicographically.
-    pub fn tag(&self) -> (u64, u32) {
-        (self.k, self.stage)
+    /// The round tag `(k, stage)`.
+    pub fn tag(&self) -> Tag {
+        Tag::new(self.k, self.stage)
     }
 }
 
@@ -168,15 +202,40 @@ pub struct Done {
 impl Done {
     /// Status of a round that succeeded.
     pub const STATUS_OK: u32 = 0;
+    /// Status of a round whose state became non-finite.
+    pub const STATUS_NON_FINITE: u32 = 1;
+    /// Status of a round whose local tracking integration failed.
+    pub const STATUS_TRACKING: u32 = 2;
+    /// Status of a round that failed otherwise.
+    pub const STATUS_ERROR: u32 = 3;
+
+    /// The status code an agent reports for an engine failure.
+    pub fn status_of(e: &EngineError) -> u32 {
+        match e {
+            EngineError::NonFinite { .. } => Self::STATUS_NON_FINITE,
+            EngineError::Tracking { .. } => Self::STATUS_TRACKING,
+            _ => Self::STATUS_ERROR,
+        }
+    }
+
+    /// What a status code means, for messages.
+    pub fn status_text(status: u32) -> &'static str {
+        match status {
+            Self::STATUS_OK => "success",
+            Self::STATUS_NON_FINITE => "a non-finite state",
+            Self::STATUS_TRACKING => "a local integration failure",
+            _ => "an error",
+        }
+    }
 
     /// The decoded kind; `None` if [`Done::kind`] holds an unknown value.
     pub fn kind(&self) -> Option<DoneKind> {
         DoneKind::from_u32(self.kind)
     }
 
-    /// The round tag `(k, stage)`, ordered lexicographically.
-    pub fn tag(&self) -> (u64, u32) {
-        (self.k, self.stage)
+    /// The round tag `(k, stage)`.
+    pub fn tag(&self) -> Tag {
+        Tag::new(self.k, self.stage)
     }
 }
 
@@ -193,7 +252,7 @@ pub struct PublicKey {
     pub key: [u8; 32],
 }
 
-const _: () = assert!(core::mem::size_of::<Tick>() == 2 * 4 + 8 + 5 * 8);
+const _: () = assert!(core::mem::size_of::<WireTick>() == 2 * 4 + 8 + 5 * 8);
 const _: () = assert!(core::mem::size_of::<PublicKey>() == 4 + 32);
 const _: () = assert!(core::mem::size_of::<EstimateHeader>() == 8 + 2 * 4);
 const _: () = assert!(core::mem::size_of::<Done>() == 8 + 4 * 4);
@@ -221,7 +280,7 @@ mod tests {
 
     #[test]
     fn control_ticks_carry_no_timing() {
-        let tick = Tick::abort(7);
+        let tick = WireTick::abort(7);
         assert_eq!(tick.kind(), Some(TickKind::Abort));
         assert_eq!(tick.k, 7);
         assert_eq!(
@@ -231,9 +290,41 @@ mod tests {
     }
 
     #[test]
+    fn a_round_message_carries_its_tick_unchanged() {
+        let tick = Tick {
+            k: 12,
+            t: 0.25,
+            t_next: 0.2625,
+            s: 1.5,
+            h: 0.125,
+            mu: 1.0 / 0.75,
+        };
+        let msg = WireTick::round(&tick, 3);
+        assert_eq!(msg.kind(), Some(TickKind::Run));
+        assert_eq!(msg.tick(), tick);
+        assert_eq!(msg.tag(), Tag::new(12, 3));
+    }
+
+    #[test]
+    fn status_codes_name_what_failed() {
+        let non_finite = EngineError::NonFinite {
+            k: 1,
+            stage: 0,
+            what: "x",
+        };
+        assert_eq!(Done::status_of(&non_finite), Done::STATUS_NON_FINITE);
+        assert_eq!(Done::status_text(Done::STATUS_NON_FINITE), "a non-finite state");
+        assert_eq!(
+            Done::status_of(&EngineError::BadStage { stage: 9, stages: 4 }),
+            Done::STATUS_ERROR
+        );
+        assert_ne!(Done::STATUS_OK, Done::STATUS_TRACKING);
+    }
+
+    #[test]
     fn type_names_are_stable() {
         unsafe {
-            assert_eq!(<Tick as ZeroCopySend>::type_name(), "dptco.wire.Tick.v1");
+            assert_eq!(<WireTick as ZeroCopySend>::type_name(), "dptco.wire.Tick.v1");
             assert_eq!(
                 <EstimateHeader as ZeroCopySend>::type_name(),
                 "dptco.wire.EstimateHeader.v1"

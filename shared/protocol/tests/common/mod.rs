@@ -4,7 +4,7 @@
 #![allow(dead_code)]
 
 use dptco_engine::engine::{AgentEngine, Row, StageOutcome};
-use dptco_formats::output::{self, AgentOutcome, FailureSummary, RunRecord, Summary};
+use dptco_formats::output::{self, AgentOutcome, Failure, RunRecord, Summary};
 use dptco_formats::scenario::{Overrides, PrivateSpec, Scenario, PUBLIC_FILE};
 use dptco_formats::topology::Topology;
 use dptco_protocol::simulate::{self, Simulation};
@@ -193,7 +193,7 @@ pub fn summary_of(
     peak_u: &[f64],
     ticks: usize,
     rounds: usize,
-    failure: Option<FailureSummary>,
+    failure: Option<Failure>,
 ) -> Summary {
     let outcomes: Vec<AgentOutcome> = privates
         .iter()
@@ -212,7 +212,7 @@ pub fn run_scenario(scenario: Scenario) -> Run {
         .unwrap_or_else(|e| panic!("private files: {e}"));
     let sim = simulate::run(&scenario, &privates, |_, _| {})
         .unwrap_or_else(|(id, e)| panic!("agent {id}: {e}"));
-    let failure = sim.failure.as_ref().map(|f| FailureSummary {
+    let failure = sim.failure.as_ref().map(|f| Failure {
         agent: f.agent,
         tick: f.k,
         stage: f.stage,

@@ -1,0 +1,1 @@
+//! The drive loops (being written).
