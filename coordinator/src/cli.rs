@@ -185,15 +185,20 @@ pub struct ScaffoldArgs {
 
 /// Exit code for an error: 2 for bad input (files, fields, an invalid `--run` id), 1 otherwise.
 pub fn exit_code(e: &anyhow::Error) -> u8 {
-    use dptco_iox::ipc::IpcError;
+    use dptco_iox::IpcError;
+    use dptco_protocol::transport::ConfigError;
+    let bad_run_id = |c: &(dyn std::error::Error + 'static)| {
+        let config = match c.downcast_ref::<IpcError>() {
+            Some(IpcError::Config(config)) => Some(config),
+            _ => c.downcast_ref::<ConfigError>(),
+        };
+        matches!(config, Some(ConfigError::InvalidRunId { .. }))
+    };
     if e.chain().any(|c| {
         c.downcast_ref::<ScenarioError>().is_some()
             || c.downcast_ref::<dptco_formats::topology::TopologyError>()
                 .is_some()
-            || matches!(
-                c.downcast_ref::<IpcError>(),
-                Some(IpcError::InvalidRunId { .. })
-            )
+            || bad_run_id(c)
     }) {
         2
     } else {

@@ -14,8 +14,8 @@ use anyhow::{bail, Context, Result};
 use dptco_cli::LogFormat;
 use dptco_formats::output::{self, RunRecord};
 use dptco_formats::scenario::Scenario;
-use dptco_iox::ipc;
 use dptco_iox::placement::{self, Placement, Scheduling};
+use dptco_protocol::transport::validate_run_id;
 use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
 use std::ffi::OsString;
 use std::path::{Path, PathBuf};
@@ -36,7 +36,7 @@ pub fn run(args: &LaunchArgs, log_format: LogFormat) -> Result<()> {
     // Pre-flight: every private file must be valid before any process starts.
     scenario.load_all_private()?;
     let run_id = args.run.clone().unwrap_or_else(default_run_id);
-    ipc::validate_run_id(&run_id)?;
+    validate_run_id(&run_id)?;
     // The processes of the run inherit this process's open-file limit.
     crate::limits::ensure_open_files(&scenario)?;
     let agent_bin = agent_binary()?;
@@ -56,7 +56,7 @@ pub fn run(args: &LaunchArgs, log_format: LogFormat) -> Result<()> {
     ));
     console.finish();
     // Every process of the run has exited: remove what is left of the run's iceoryx2 domain.
-    if let Err(e) = ipc::cleanup_run(&run_id) {
+    if let Err(e) = dptco_iox::cleanup_run(&run_id) {
         tracing::warn!("cleanup of run {run_id} failed: {e}");
     }
     // An agent that was killed leaves its trajectory with a zero tail: cut it.

@@ -6,11 +6,9 @@ use crate::cli::{RecordingArgs, RunArgs};
 use anyhow::{Context, Result};
 use dptco_formats::recording::{self, Header, Recording, RecordingWriter, WireRecord};
 use dptco_formats::scenario::Scenario;
-use dptco_iox::ipc::{
-    ObservedSample, Observer, WireMessage, COORDINATOR_NODE_NAME, LIVENESS_PERIOD,
-};
+use dptco_iox::{ObservedSample, Observer, WireMessage, COORDINATOR_NODE_NAME, LIVENESS_PERIOD};
 use dptco_protocol::wire::TickKind;
-use std::io::{BufWriter, Write};
+use std::io::Write;
 use std::time::Instant;
 
 /// The line `coordinator record` prints on stdout once it is attached to every service.
@@ -94,15 +92,13 @@ pub fn run(args: &RunArgs) -> Result<()> {
         .with_context(|| format!("cannot create {}", args.out.display()))?;
     let mut observer = Observer::attach(&args.run).context("cannot attach to the run")?;
     let path = args.out.join(recording::FILE_NAME);
-    let file = std::fs::File::create(&path)
-        .with_context(|| format!("cannot create {}", path.display()))?;
     let header = Header {
         version: recording::VERSION,
         run: args.run.clone(),
         dimension: scenario.spec.dimension as u32,
         agent_ids: scenario.topology.agents().to_vec(),
     };
-    let mut writer = RecordingWriter::new(BufWriter::new(file), &header)?;
+    let mut writer = RecordingWriter::create(&path, &header)?;
     println!("{RECORDER_ATTACHED} {}", args.run);
     std::io::stdout().flush()?;
     let mut samples = Vec::new();

@@ -2,7 +2,6 @@
 //! exits non-zero within 2 s naming that agent, every other process exits, nothing of the run
 //! is left in shared memory, and the same run id then runs again.
 
-use dptco_iox::ipc;
 use dptco_tests::*;
 use std::time::Duration;
 
@@ -53,9 +52,9 @@ fn killed_agent_stops_the_run_cleanly_and_the_run_id_is_reusable() {
     assert!(rows.len() >= rows_before);
     assert!(rows.iter().all(|r| r.len() == header.len()));
     assert!(
-        ipc::leftover_files(&run).is_empty(),
+        dptco_iox::leftover_files(&run).is_empty(),
         "leftovers: {:?}",
-        ipc::leftover_files(&run)
+        dptco_iox::leftover_files(&run)
     );
 
     let again = scratch("kill-again");
@@ -66,5 +65,5 @@ fn killed_agent_stops_the_run_cleanly_and_the_run_id_is_reusable() {
         String::from_utf8_lossy(&o.stderr)
     );
     assert!(summary(&again)["max_varpi_error"].as_f64().unwrap() <= 1e-10);
-    assert!(ipc::leftover_files(&run).is_empty());
+    assert!(dptco_iox::leftover_files(&run).is_empty());
 }

@@ -1,7 +1,6 @@
 //! `coordinator launch --placement` and `--scheduling` reach every process of a run: each child
 //! starts on the cores and under the kernel policy asked for, as `/proc` shows while it runs.
 
-use dptco_iox::ipc;
 use dptco_tests::*;
 use std::path::PathBuf;
 use std::time::Duration;
@@ -104,7 +103,7 @@ fn observe(label: &str, extra: &[&str]) -> Vec<(i32, Vec<usize>)> {
         "{label}: shared memory left"
     );
     assert_eq!(
-        ipc::leftover_files(&run),
+        dptco_iox::leftover_files(&run),
         Vec::<PathBuf>::new(),
         "{label}: files left"
     );

@@ -24,8 +24,8 @@
 //! delivers a sample only to the subscribers that exist when it is sent.
 
 use dptco_formats::scenario::{Overrides, Scenario};
-use dptco_iox::ipc::{self, COORDINATOR_NODE_NAME, OBSERVER_NODE_NAME, OBSERVER_SLOTS};
-use dptco_protocol::wire::{Done, DoneKind, EstimateHeader, PublicKey, Tick, TickKind};
+use dptco_iox::{COORDINATOR_NODE_NAME, OBSERVER_NODE_NAME, OBSERVER_SLOTS};
+use dptco_protocol::wire::{Done, DoneKind, EstimateHeader, PublicKey, TickKind, WireTick};
 use dptco_tests::*;
 use serde_json::Value;
 use std::collections::{BTreeMap, BTreeSet};
@@ -247,7 +247,7 @@ fn fixed<T>(name: &str) -> (String, u64, u64, bool) {
 /// Sum of the field sizes of each wire type. The patterns list every field without `..`, so
 /// adding a field to a wire type stops this test from compiling until it is reviewed here.
 fn field_bytes() -> (usize, usize, usize, usize) {
-    let Tick {
+    let WireTick {
         kind,
         stage,
         k,
@@ -256,7 +256,7 @@ fn field_bytes() -> (usize, usize, usize, usize) {
         s,
         h,
         mu,
-    } = Tick::default();
+    } = WireTick::default();
     let tick = size_of_val(&kind)
         + size_of_val(&stage)
         + size_of_val(&k)
@@ -411,14 +411,14 @@ fn check_the_wire(masked: bool) {
             let node = match i {
                 0 => COORDINATOR_NODE_NAME.to_owned(),
                 1 => OBSERVER_NODE_NAME.to_owned(),
-                _ => ipc::agent_node_name(i - 2),
+                _ => dptco_iox::agent_node_name(i - 2),
             };
             (node, p.pid())
         })
         .collect();
     drop(procs);
-    ipc::cleanup_run(&run).unwrap();
-    assert_eq!(ipc::leftover_files(&run), Vec::<PathBuf>::new());
+    dptco_iox::cleanup_run(&run).unwrap();
+    assert_eq!(dptco_iox::leftover_files(&run), Vec::<PathBuf>::new());
 
     // The run succeeded without private files for the coordinator, bit-identical to the
     // simulator on the full copy (in the masked mode the masks are fresh random draws in each
@@ -484,7 +484,7 @@ fn check_the_wire(masked: bool) {
 
     // The declared message types are the wire types and nothing else.
     let (tick_bytes, header_bytes, done_bytes, key_bytes) = field_bytes();
-    assert_eq!((tick_bytes, size_of::<Tick>()), (56, 56));
+    assert_eq!((tick_bytes, size_of::<WireTick>()), (56, 56));
     assert_eq!((header_bytes, size_of::<EstimateHeader>()), (16, 16));
     assert_eq!((done_bytes, size_of::<Done>()), (24, 24));
     assert_eq!((key_bytes, size_of::<PublicKey>()), (36, 36));
@@ -495,7 +495,10 @@ fn check_the_wire(masked: bool) {
         "{iceoryx_header:?}"
     );
     let s = rec.service(&clock, ps);
-    assert_eq!(layout(&s["payload"]), fixed::<Tick>("dptco.wire.Tick.v1"));
+    assert_eq!(
+        layout(&s["payload"]),
+        fixed::<WireTick>("dptco.wire.Tick.v1")
+    );
     assert_eq!(layout(&s["user_header"]), unit);
     assert_eq!(u64_of(&s["max_writers"]), 1, "one clock publisher");
     assert_eq!(u64_of(&s["max_readers"]), (n + OBSERVER_SLOTS) as u64);
@@ -554,7 +557,7 @@ fn check_the_wire(masked: bool) {
             "port {p}: node {name} is not owned by the {name} process"
         );
     }
-    let agents: Vec<String> = (0..n).map(ipc::agent_node_name).collect();
+    let agents: Vec<String> = (0..n).map(dptco_iox::agent_node_name).collect();
     let coordinator = vec![COORDINATOR_NODE_NAME.to_owned()];
     let with_observer = |mut nodes: Vec<String>| {
         nodes.push(OBSERVER_NODE_NAME.to_owned());
@@ -583,7 +586,7 @@ fn check_the_wire(masked: bool) {
     for (j, name) in varpi.iter().enumerate() {
         assert_eq!(
             rec.port_nodes(name, ps, "publisher"),
-            vec![ipc::agent_node_name(j)],
+            vec![dptco_iox::agent_node_name(j)],
             "{name} is published by agent {j} only"
         );
         let publisher = rec
@@ -596,7 +599,10 @@ fn check_the_wire(masked: bool) {
             dim as u64,
             "{name}: room for exactly {dim} values per sample"
         );
-        let expected = readers(j).into_iter().map(ipc::agent_node_name).collect();
+        let expected = readers(j)
+            .into_iter()
+            .map(dptco_iox::agent_node_name)
+            .collect();
         assert_eq!(
             rec.port_nodes(name, ps, "subscriber"),
             with_observer(expected)
@@ -605,10 +611,13 @@ fn check_the_wire(masked: bool) {
     for (j, name) in key.iter().enumerate() {
         assert_eq!(
             rec.port_nodes(name, ps, "publisher"),
-            vec![ipc::agent_node_name(j)],
+            vec![dptco_iox::agent_node_name(j)],
             "{name} is published by agent {j} only"
         );
-        let expected = readers(j).into_iter().map(ipc::agent_node_name).collect();
+        let expected = readers(j)
+            .into_iter()
+            .map(dptco_iox::agent_node_name)
+            .collect();
         assert_eq!(
             rec.port_nodes(name, ps, "subscriber"),
             with_observer(expected)
@@ -670,7 +679,7 @@ fn check_the_wire(masked: bool) {
         for (sample, &tag) in samples.iter().zip(&tags) {
             assert_eq!(sample["type"], "estimate");
             assert_eq!(u64_of(&sample["agent"]), j as u64, "{sample}");
-            assert_eq!(sender(sample), ipc::agent_node_name(j), "{sample}");
+            assert_eq!(sender(sample), dptco_iox::agent_node_name(j), "{sample}");
             assert_eq!(
                 (u64_of(&sample["k"]), u64_of(&sample["stage"])),
                 tag,
@@ -727,7 +736,7 @@ fn check_the_wire(masked: bool) {
         assert_eq!(s["type"], "done");
         assert_eq!(u64_of(&s["status"]), Done::STATUS_OK as u64, "{s}");
         let agent = u64_of(&s["agent"]);
-        assert_eq!(sender(s), ipc::agent_node_name(agent as usize), "{s}");
+        assert_eq!(sender(s), dptco_iox::agent_node_name(agent as usize), "{s}");
         per_agent.entry(agent).or_default().push(s);
     }
     assert_eq!(per_agent.len(), n);
@@ -763,7 +772,7 @@ fn check_the_wire(masked: bool) {
         let s = samples[0];
         assert_eq!(s["type"], "public_key", "{s}");
         assert_eq!(u64_of(&s["agent"]), j as u64, "{s}");
-        assert_eq!(sender(s), ipc::agent_node_name(j), "{s}");
+        assert_eq!(sender(s), dptco_iox::agent_node_name(j), "{s}");
         assert!(
             u64_of(&s["drain"]) <= first_run_drain,
             "{s} after the first tick"

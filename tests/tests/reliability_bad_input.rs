@@ -6,7 +6,6 @@
 //! The library-level messages are unit-tested in `shared` (`topology` tests,
 //! `shared/tests/scenario_validation.rs`); these tests check what a user of the binary sees.
 
-use dptco_iox::ipc;
 use dptco_tests::*;
 use std::os::unix::process::CommandExt;
 use std::path::{Path, PathBuf};
@@ -39,7 +38,7 @@ fn assert_refused(o: &Output, case: &str, out: &Path, run: &str, words: &[&str])
         "{case}: shared memory"
     );
     assert_eq!(
-        ipc::leftover_files(run),
+        dptco_iox::leftover_files(run),
         Vec::<PathBuf>::new(),
         "{case}: iceoryx2 files"
     );
@@ -312,7 +311,7 @@ fn more_agents_than_the_open_file_limit_allows_are_refused_before_starting() {
         String::from_utf8_lossy(&o.stderr)
     );
     assert!(summary(&out)["max_varpi_error"].as_f64().unwrap() <= 1e-10);
-    assert!(ipc::leftover_files(&run).is_empty());
+    assert!(dptco_iox::leftover_files(&run).is_empty());
 }
 
 #[test]

@@ -16,8 +16,7 @@
 //! bounded waits; other waits have generous limits so that a broken run fails instead of
 //! hanging. The tests of this file run one at a time (they share the machine's two cores).
 
-use dptco_iox::ipc;
-use dptco_protocol::wire::{Done, EstimateHeader, Tick};
+use dptco_protocol::wire::{Done, EstimateHeader, WireTick};
 use dptco_tests::*;
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::prelude::*;
@@ -146,7 +145,7 @@ impl Drop for RunGuard {
             try_signal(pid, libc::SIGKILL);
         }
         wait_until(Duration::from_secs(5), || run_pids(&self.0).is_empty());
-        let _ = ipc::cleanup_run(&self.0);
+        let _ = dptco_iox::cleanup_run(&self.0);
     }
 }
 
@@ -193,7 +192,7 @@ fn assert_nothing_left(run: &str, what: &str) {
         "{what}: shared memory left"
     );
     assert_eq!(
-        ipc::leftover_files(run),
+        dptco_iox::leftover_files(run),
         Vec::<PathBuf>::new(),
         "{what}: iceoryx2 files left"
     );
@@ -457,7 +456,7 @@ fn killed_coordinator_makes_every_agent_exit_within_2_s() {
     }
     let (status, _) = coordinator.finish(LIMIT, "coordinator");
     assert!(!status.success());
-    ipc::cleanup_run(&run).expect("cleanup after the run");
+    dptco_iox::cleanup_run(&run).expect("cleanup after the run");
     assert_nothing_left(&run, "after killing the coordinator");
 
     // The same under the launcher.
@@ -487,7 +486,7 @@ fn killed_coordinator_makes_every_agent_exit_within_2_s() {
         );
     }
     assert_nothing_left(&run, "after killing the coordinator under the launcher");
-    ipc::cleanup_run(&run).expect("nothing to clean");
+    dptco_iox::cleanup_run(&run).expect("nothing to clean");
 }
 
 /// Agent 3's objective is positive definite but too stiff for the generator's step (Hessian
@@ -599,9 +598,9 @@ fn agent_reporting_a_non_finite_state_stops_the_run_and_the_summary_records_it()
 /// Tries to add a publisher to a service of a live run, as a foreign process would; returns
 /// iceoryx2's refusal.
 fn foreign_publisher_refusal<P>(
-    node: &Node<dptco_iox::ipc::Svc>,
+    node: &Node<dptco_iox::Svc>,
     name: &str,
-    open: impl Fn(&Node<dptco_iox::ipc::Svc>, &ServiceName) -> Result<P, Box<dyn std::fmt::Debug>>,
+    open: impl Fn(&Node<dptco_iox::Svc>, &ServiceName) -> Result<P, Box<dyn std::fmt::Debug>>,
 ) -> String {
     let service = ServiceName::new(name).unwrap();
     let result = open(node, &service);
@@ -617,9 +616,9 @@ fn foreign_publisher_refusal<P>(
 
 /// Opens a pub/sub service of single `T` values and tries to add a publisher to it.
 fn single_value_publisher<T: std::fmt::Debug + ZeroCopySend>(
-    node: &Node<dptco_iox::ipc::Svc>,
+    node: &Node<dptco_iox::Svc>,
     service: &ServiceName,
-) -> Result<Publisher<dptco_iox::ipc::Svc, T, ()>, Box<dyn std::fmt::Debug>> {
+) -> Result<Publisher<dptco_iox::Svc, T, ()>, Box<dyn std::fmt::Debug>> {
     node.service_builder(service)
         .publish_subscribe::<T>()
         .open()
@@ -653,12 +652,12 @@ fn foreign_publishers_on_varpi_and_clock_are_refused_and_the_run_is_unaffected()
         launcher.stderr()
     );
     {
-        let config = ipc::iceoryx_config(&run).unwrap();
+        let config = dptco_iox::iceoryx_config(&run).unwrap();
         let node = NodeBuilder::new()
             .name(&NodeName::new("intruder").unwrap())
             .config(&config)
             .signal_handling_mode(SignalHandlingMode::Disabled)
-            .create::<dptco_iox::ipc::Svc>()
+            .create::<dptco_iox::Svc>()
             .unwrap();
         let varpi = foreign_publisher_refusal(&node, &format!("dptco/{run}/varpi/0"), |n, s| {
             let service = n
@@ -676,7 +675,7 @@ fn foreign_publishers_on_varpi_and_clock_are_refused_and_the_run_is_unaffected()
         let clock = foreign_publisher_refusal(
             &node,
             &format!("dptco/{run}/clock"),
-            single_value_publisher::<Tick>,
+            single_value_publisher::<WireTick>,
         );
         let done = foreign_publisher_refusal(
             &node,
@@ -801,7 +800,7 @@ fn leftovers_of_a_crashed_run_are_cleaned_at_the_next_start() {
         wait_until(LIMIT, || run_pids(&run).is_empty()),
         "processes of the crashed run are still alive"
     );
-    let stale = ipc::leftover_files(&run);
+    let stale = dptco_iox::leftover_files(&run);
     assert!(
         !shm_entries(&run).is_empty(),
         "the crash left no shared memory"

@@ -226,7 +226,10 @@ fn category(dso: &str, symbol: &str) -> &'static str {
         "trajectory output (formatting)"
     } else if s.contains("tracing") {
         "logging"
-    } else if s.contains("dptco_iox::ipc") {
+    } else if (s.contains("dptco_iox::") && !s.contains("dptco_iox::placement"))
+        || s.contains("dptco_protocol::neighbours")
+    {
+        // The iceoryx2 transport, and the tag matching of neighbour estimates it calls.
         "dptco transport glue"
     } else if s.contains("dptco_engine") || s.contains("nalgebra") || dso.contains("libm") {
         "mathematics"

@@ -1,7 +1,7 @@
 //! The floor over raw iceoryx2: the runtime's services and round pattern, nothing else.
 //!
 //! Services (all created by the coordinator before the agents start, sized exactly for the
-//! run): `rf/clock` pub/sub of [`Tick`] plus an event service that wakes the agents,
+//! run): `rf/clock` pub/sub of [`WireTick`] plus an event service that wakes the agents,
 //! `rf/done` pub/sub of [`Done`] plus an event service that wakes the coordinator, and
 //! `rf/x/<j>` pub/sub of `[f64]` with an [`EstimateHeader`] for agent `j`'s samples.
 //!
@@ -13,8 +13,7 @@
 use super::{Plan, Spawn, WAIT};
 use crate::procs::Memory;
 use anyhow::{anyhow, bail, Result};
-use dptco_iox::ipc;
-use dptco_protocol::wire::{Done, DoneKind, EstimateHeader, Tick, TickKind};
+use dptco_protocol::wire::{Done, DoneKind, EstimateHeader, TickKind, WireTick};
 use iceoryx2::port::listener::Listener;
 use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::publisher::Publisher;
@@ -38,7 +37,7 @@ fn ctx<E: Debug>(what: &str) -> impl FnOnce(E) -> anyhow::Error + '_ {
 }
 
 fn node<S: Service>(plan: &Plan, name: &str) -> Result<Node<S>> {
-    let config = ipc::iceoryx_config(&plan.run)?;
+    let config = dptco_iox::iceoryx_config(&plan.run)?;
     NodeBuilder::new()
         .name(&NodeName::new(name).map_err(ctx("node name"))?)
         .config(&config)
@@ -93,14 +92,14 @@ where
             Wait::Poll => {
                 // Block only if nothing was pending: a take racing with a notifier can leave
                 // the listener "notified" without a datagram, and later notifications then
-                // send none until the next take (see `dptco_iox::ipc`).
+                // send none until the next take (see `dptco_iox::poll_listener`).
                 let take = || match listener.try_wait(|_| {}) {
                     Ok(n) => Ok(n),
                     Err(iceoryx2::port::listener::ListenerWaitError::InterruptSignal) => Ok(0),
                     Err(e) => Err(anyhow!("take notifications: {e:?}")),
                 };
                 if take()? == 0 {
-                    ipc::poll_listener(listener, left)?;
+                    dptco_iox::poll_listener(listener, left)?;
                     take()?;
                 }
             }
@@ -117,13 +116,13 @@ pub fn coordinator<S: Service>(
 where
     Listener<S>: FileDescriptorBased,
 {
-    ipc::cleanup_run(&plan.run)?;
+    dptco_iox::cleanup_run(&plan.run)?;
     let n = plan.n();
     let node = node::<S>(plan, "coordinator")?;
     let nodes = n + 1;
     let clock = node
         .service_builder(&name("rf/clock")?)
-        .publish_subscribe::<Tick>()
+        .publish_subscribe::<WireTick>()
         .max_publishers(1)
         .max_subscribers(n)
         .max_nodes(nodes)
@@ -178,7 +177,7 @@ where
                 .map_err(ctx("create an estimate service"))?,
         );
     }
-    let ticks: Publisher<S, Tick, ()> = clock
+    let ticks: Publisher<S, WireTick, ()> = clock
         .publisher_builder()
         .create()
         .map_err(ctx("clock publisher"))?;
@@ -196,7 +195,7 @@ where
         .create()
         .map_err(ctx("done listener"))?;
 
-    let send = |tick: Tick| -> Result<()> {
+    let send = |tick: WireTick| -> Result<()> {
         ticks.send_copy(tick).map_err(ctx("send tick"))?;
         wake.notify().map_err(ctx("notify tick"))?;
         Ok(())
@@ -217,24 +216,24 @@ where
 
     let agents = spawn()?;
     collect(DoneKind::Hello, 0)?;
-    send(Tick::control(TickKind::Connected, 0))?;
+    send(WireTick::control(TickKind::Connected, 0))?;
     collect(DoneKind::Ready, 0)?;
     let start = Instant::now();
     for k in 0..plan.rounds {
-        send(Tick {
+        send(WireTick {
             kind: TickKind::Run as u32,
             k,
-            ..Tick::default()
+            ..WireTick::default()
         })?;
         collect(DoneKind::Round, k)?;
     }
     let wall = start.elapsed();
     let memory = agents.memory();
-    send(Tick::stop(plan.rounds))?;
+    send(WireTick::stop(plan.rounds))?;
     agents.wait()?;
     drop((ticks, wake, reports, woken, estimates));
     drop((clock, clock_event, done, done_event, node));
-    ipc::cleanup_run(&plan.run)?;
+    dptco_iox::cleanup_run(&plan.run)?;
     Ok((wall, memory))
 }
 
@@ -246,7 +245,7 @@ where
     let node = node::<S>(plan, &format!("agent-{index}"))?;
     let clock = node
         .service_builder(&name("rf/clock")?)
-        .publish_subscribe::<Tick>()
+        .publish_subscribe::<WireTick>()
         .open()
         .map_err(ctx("open rf/clock"))?;
     let clock_event = node
@@ -277,7 +276,7 @@ where
         .map(|&j| open_estimates(j))
         .collect::<Result<Vec<_>>>()?;
 
-    let ticks: Subscriber<S, Tick, ()> = clock
+    let ticks: Subscriber<S, WireTick, ()> = clock
         .subscriber_builder()
         .buffer_size(BUFFER)
         .create()

@@ -5,8 +5,11 @@
 use super::{Plan, Spawn, WAIT};
 use crate::procs::Memory;
 use anyhow::{Context, Result};
-use dptco_iox::ipc::{self, AgentLink, CoordinatorLink, RunConfig};
-use dptco_protocol::wire::{Done, Tick, TickKind};
+use dptco_engine::clock::Tick;
+use dptco_iox::{AgentLink, CoordinatorLink};
+use dptco_protocol::tag::Tag;
+use dptco_protocol::transport::{AgentPort, Command, CoordinatorPort, RunConfig};
+use dptco_protocol::wire::Done;
 use std::time::{Duration, Instant};
 
 fn run_config(plan: &Plan) -> RunConfig {
@@ -26,19 +29,21 @@ pub fn coordinator(plan: &Plan, spawn: Spawn) -> Result<(Duration, Vec<Memory>)>
     link.wait_all_ready(Instant::now() + WAIT)?;
     let start = Instant::now();
     for k in 0..plan.rounds {
-        link.broadcast(&Tick {
-            kind: TickKind::Run as u32,
-            k,
-            ..Tick::default()
-        })?;
-        link.wait_round(k, 0, Instant::now() + WAIT)?;
+        link.broadcast(
+            &Tick {
+                k,
+                ..Tick::default()
+            },
+            0,
+        )?;
+        link.wait_round(Tag::new(k, 0), Instant::now() + WAIT)?;
     }
     let wall = start.elapsed();
     let memory = agents.memory();
     link.stop()?;
     agents.wait()?;
     drop(link);
-    ipc::cleanup_run(&plan.run)?;
+    dptco_iox::cleanup_run(&plan.run)?;
     Ok((wall, memory))
 }
 
@@ -47,16 +52,16 @@ pub fn agent(plan: &Plan, index: usize) -> Result<()> {
     let cfg = run_config(plan);
     let mut link = AgentLink::open(&cfg, index, Instant::now() + WAIT)?;
     let own = plan.value_of(index);
-    link.publish_estimate(0, 0, &own)?;
+    link.publish_estimate(Tag::START, &own)?;
     link.announce_ready()?;
     let mut inputs = vec![vec![0.0; plan.dim]; plan.neighbours[index].len()];
     loop {
-        let tick = link.wait_tick(Instant::now() + WAIT)?;
-        if tick.kind() == Some(TickKind::Stop) {
+        let Command::Round { tick, stage } = link.wait_tick(Instant::now() + WAIT)? else {
             return Ok(());
-        }
-        link.read_neighbours(tick.k, tick.stage, &mut inputs)?;
-        link.publish_estimate(tick.k + 1, 0, &own)?;
-        link.report_done(tick.k, tick.stage, Done::STATUS_OK)?;
+        };
+        let tag = Tag::new(tick.k, stage);
+        link.read_neighbours(tag, &mut inputs)?;
+        link.publish_estimate(Tag::new(tick.k + 1, 0), &own)?;
+        link.report_done(tag, Done::STATUS_OK)?;
     }
 }

@@ -16,8 +16,8 @@
 //!   thread-safe service variant the runtime uses; `iox-poll` waits as the runtime's
 //!   transport does (`ppoll` on the listener's socket, then a non-blocking take) instead of
 //!   with iceoryx2's `Listener::timed_wait`.
-//! * [`links`]: the runtime's own transport, [`dptco_iox::ipc::CoordinatorLink`] and
-//!   [`dptco_iox::ipc::AgentLink`], driven without the engine, the trajectory files or the
+//! * [`links`]: the runtime's own transport, [`dptco_iox::CoordinatorLink`] and
+//!   [`dptco_iox::AgentLink`], driven without the engine, the trajectory files or the
 //!   logging: what the runtime's transport layer costs on top of iceoryx2.
 //! * [`uds`]: the same processes and pattern over plain Unix domain stream sockets with
 //!   blocking reads, what a user might write instead of iceoryx2.

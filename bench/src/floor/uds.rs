@@ -16,7 +16,7 @@
 use super::{run_dir, Plan, RunDir, Spawn, WAIT};
 use crate::procs::Memory;
 use anyhow::{bail, Result};
-use dptco_protocol::wire::{Done, DoneKind, Tick, TickKind};
+use dptco_protocol::wire::{Done, DoneKind, TickKind, WireTick};
 use std::io::{Read, Write};
 use std::os::unix::net::{UnixListener, UnixStream};
 use std::time::{Duration, Instant};
@@ -26,7 +26,7 @@ const DONE_BYTES: usize = 24;
 /// Round number, stage and sender ahead of the values of an estimate.
 const ESTIMATE_HEADER_BYTES: usize = 16;
 
-fn encode_tick(t: &Tick) -> [u8; TICK_BYTES] {
+fn encode_tick(t: &WireTick) -> [u8; TICK_BYTES] {
     let mut b = [0u8; TICK_BYTES];
     b[0..4].copy_from_slice(&t.kind.to_le_bytes());
     b[4..8].copy_from_slice(&t.stage.to_le_bytes());
@@ -49,8 +49,8 @@ fn f64_at(b: &[u8], at: usize) -> f64 {
     f64::from_le_bytes(b[at..at + 8].try_into().expect("8 bytes"))
 }
 
-fn decode_tick(b: &[u8; TICK_BYTES]) -> Tick {
-    Tick {
+fn decode_tick(b: &[u8; TICK_BYTES]) -> WireTick {
+    WireTick {
         kind: u32_at(b, 0),
         stage: u32_at(b, 4),
         k: u64_at(b, 8),
@@ -117,7 +117,7 @@ pub fn coordinator(plan: &Plan, spawn: Spawn) -> Result<(Duration, Vec<Memory>)>
         streams[i] = Some(s);
     }
     let mut streams: Vec<UnixStream> = streams.into_iter().flatten().collect();
-    let broadcast = |streams: &mut [UnixStream], tick: &Tick| -> Result<()> {
+    let broadcast = |streams: &mut [UnixStream], tick: &WireTick| -> Result<()> {
         let b = encode_tick(tick);
         for s in streams.iter_mut() {
             s.write_all(&b)?;
@@ -133,21 +133,21 @@ pub fn coordinator(plan: &Plan, spawn: Spawn) -> Result<(Duration, Vec<Memory>)>
         }
         Ok(())
     };
-    broadcast(&mut streams, &Tick::control(TickKind::Connected, 0))?;
+    broadcast(&mut streams, &WireTick::control(TickKind::Connected, 0))?;
     collect(&mut streams, DoneKind::Ready, 0)?;
     let start = Instant::now();
     for k in 0..plan.rounds {
-        let tick = Tick {
+        let tick = WireTick {
             kind: TickKind::Run as u32,
             k,
-            ..Tick::default()
+            ..WireTick::default()
         };
         broadcast(&mut streams, &tick)?;
         collect(&mut streams, DoneKind::Round, k)?;
     }
     let wall = start.elapsed();
     let memory = agents.memory();
-    broadcast(&mut streams, &Tick::stop(plan.rounds))?;
+    broadcast(&mut streams, &WireTick::stop(plan.rounds))?;
     agents.wait()?;
     Ok((wall, memory))
 }
@@ -234,7 +234,7 @@ mod tests {
 
     #[test]
     fn records_round_trip() {
-        let t = Tick {
+        let t = WireTick {
             kind: 0,
             stage: 3,
             k: 77,

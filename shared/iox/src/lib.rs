@@ -1,5 +1,157 @@
 //! dptco over iceoryx2: the same-host transport of the round protocol (zero-copy shared
-//! memory), and where a run's processes are placed ([`placement`]).
+//! memory), an observer of the wire, the cleanup of a run, and where a run's processes are
+//! placed ([`placement`]).
+//!
+//! One run is one coordinator process and `N` agent processes. Every run lives in its own
+//! iceoryx2 domain (the config prefix derived from the run id, see [`iceoryx_config`]), so runs
+//! never see each other's nodes or services. [`Iceoryx2`] is the round protocol's
+//! [`Transport`](dptco_protocol::transport::Transport): its coordinator end is a
+//! [`CoordinatorLink`]
+//! ([`CoordinatorPort`](dptco_protocol::transport::CoordinatorPort)), its agent ends are
+//! [`AgentLink`]s ([`AgentPort`](dptco_protocol::transport::AgentPort)).
+//!
+//! # Services
+//!
+//! The coordinator creates every service of the run, with limits sized for `N` agents, before
+//! any agent starts; agents only open them. Each service is described once (name, types,
+//! limits) and the same description serves to create and to open it.
+//!
+//! | service                 | pattern                                 | writers               | readers         |
+//! |-------------------------|-----------------------------------------|-----------------------|-----------------|
+//! | `dptco/<run>/clock`     | pub/sub [`WireTick`]                    | coordinator (1)       | all agents      |
+//! | `dptco/<run>/clock`     | event (wakes agents)                    | coordinator           | all agents      |
+//! | `dptco/<run>/done`      | pub/sub [`Done`]                        | all agents            | coordinator (1) |
+//! | `dptco/<run>/done`      | event (wakes the coordinator)           | all agents            | coordinator     |
+//! | `dptco/<run>/varpi/<j>` | pub/sub `[f64]` + [`EstimateHeader`]    | agent `j` only (1)    | agents that list `j` as neighbour |
+//! | `dptco/<run>/key/<j>`   | pub/sub [`PublicKey`] (masked mode only)| agent `j` only (1)    | agents that list `j` as neighbour |
+//!
+//! The key services exist only when the run is created with [`LinkOptions::key_exchange`] (the
+//! masked privacy mode, `dptco_privacy::masks`); each carries exactly one sample, the agent's
+//! X25519 public key.
+//!
+//! An estimate service admits exactly one publisher and exactly as many subscribers as agents
+//! that read it plus [`OBSERVER_SLOTS`] read-only observers, so a foreign publisher (or a
+//! subscriber beyond those) is refused by iceoryx2. The clock likewise admits one publisher.
+//!
+//! # Start-up handshake
+//!
+//! 1. [`CoordinatorLink::create`] removes what a previous run with the same id left behind and
+//!    creates all services; then the agent processes are started.
+//! 2. [`AgentLink::open`] opens the services, creates its ports, sends [`DoneKind::Hello`] and
+//!    blocks until the coordinator has a hello from every agent and broadcasts
+//!    [`TickKind::Connected`]. At that point every subscriber of the run exists, so no estimate
+//!    published afterwards can be missed.
+//! 3. In the masked mode the agent publishes its public key ([`AgentPort::publish_key`]). The
+//!    agent publishes its initial estimate ([`AgentPort::publish_estimate`]) and calls
+//!    [`AgentPort::announce_ready`]. Every key is therefore sent before the first tick, and an
+//!    agent reads its neighbours' keys ([`AgentPort::read_neighbour_keys`]) when the first tick
+//!    arrives, without waiting: the key exchange adds no round.
+//! 4. [`CoordinatorPort::wait_all_ready`] returns once every agent is ready; the coordinator
+//!    then drives rounds with [`CoordinatorPort::broadcast`] and
+//!    [`CoordinatorPort::wait_round`].
+//!
+//! # Rounds and tags
+//!
+//! For a round [`Tag`] `(k, stage)` an agent reads its neighbours' estimates tagged exactly
+//! `(k, stage)` with [`AgentPort::read_neighbours`], publishes its next estimate under the tag
+//! of the next round and reports [`AgentPort::report_done`]. Because the coordinator sends the
+//! next tick only after every agent reported the current one, each estimate a round needs is
+//! already in the reader's buffer when the tick arrives. A fast neighbour may already have
+//! published a later tag; the protocol's [`NeighbourBuffer`] keeps such samples aside for the
+//! next read and drops older ones. The transport only checks each sample (sender, length)
+//! before handing it to the buffer.
+//!
+//! # Waiting and liveness
+//!
+//! All waits block on an iceoryx2 listener. The listener also wakes up every
+//! [`LIVENESS_PERIOD`] so that the peer processes can be checked with `Node::list`: the
+//! coordinator checks every agent node (`agent-<index>`), an agent checks the coordinator node
+//! (`coordinator`). A node found dead has its stale resources removed and is reported; a process
+//! killed with `SIGKILL` is therefore reported within about [`LIVENESS_PERIOD`]. Each wait takes
+//! an absolute deadline.
+//!
+//! # Cleanup
+//!
+//! Ports, services and nodes are released on drop. iceoryx2 keeps a per-domain management
+//! segment after the last process exits, and a killed process leaves its resources behind until
+//! someone removes them: call [`cleanup_run`] before a run starts with a reused id and after all
+//! its processes have exited. [`leftover_files`] lists what is left of a run on disk.
+//!
+//! The links install no signal handlers; signal handling is left to the binaries.
+//!
+//! # Observers
+//!
+//! Every service keeps [`OBSERVER_SLOTS`] extra subscriber or listener ports. An [`Observer`]
+//! enumerates the run's services with iceoryx2's service listing, opens each one read-only
+//! (subscribers and listeners only, it never publishes or notifies) and hands out every sample
+//! with its round tag and the node of its publisher. iceoryx2 delivers a sample only to the
+//! subscribers that exist when it is sent, so an observer must attach after the coordinator
+//! created the services and before the agents start. Because each estimate is followed by a
+//! `done` notification of the same agent and each tick by a `clock` notification, waiting on the
+//! two event services and draining every subscriber on wake misses nothing.
+//!
+//! # Modules
+//!
+//! All but [`placement`] are private; their public items are re-exported here.
+//!
+//! - `names`: the run's domain, the service variant [`Svc`], node and service names, sizes;
+//! - `error`: [`IpcError`];
+//! - `services`: each service of a run described once, created or opened;
+//! - `ports`: the writing and the reading end of the clock and done services;
+//! - `wait`: the listener wait ([`poll_listener`]) and the liveness checks;
+//! - `coordinator`: [`CoordinatorLink`];
+//! - `agent`: [`AgentLink`];
+//! - `transport`: [`Iceoryx2`];
+//! - `listing` and `observer`: [`Observer`] and what it reports;
+//! - `cleanup`: [`cleanup_run`], [`leftover_files`].
+//!
+//! [`WireTick`]: dptco_protocol::wire::WireTick
+//! [`Done`]: dptco_protocol::wire::Done
+//! [`EstimateHeader`]: dptco_protocol::wire::EstimateHeader
+//! [`PublicKey`]: dptco_protocol::wire::PublicKey
+//! [`DoneKind::Hello`]: dptco_protocol::wire::DoneKind::Hello
+//! [`TickKind::Connected`]: dptco_protocol::wire::TickKind::Connected
+//! [`LinkOptions::key_exchange`]: dptco_protocol::transport::LinkOptions::key_exchange
+//! [`Tag`]: dptco_protocol::tag::Tag
+//! [`NeighbourBuffer`]: dptco_protocol::neighbours::NeighbourBuffer
+//! [`AgentPort::publish_key`]: dptco_protocol::transport::AgentPort::publish_key
+//! [`AgentPort::publish_estimate`]: dptco_protocol::transport::AgentPort::publish_estimate
+//! [`AgentPort::announce_ready`]: dptco_protocol::transport::AgentPort::announce_ready
+//! [`AgentPort::read_neighbour_keys`]: dptco_protocol::transport::AgentPort::read_neighbour_keys
+//! [`AgentPort::read_neighbours`]: dptco_protocol::transport::AgentPort::read_neighbours
+//! [`AgentPort::report_done`]: dptco_protocol::transport::AgentPort::report_done
+//! [`CoordinatorPort::wait_all_ready`]: dptco_protocol::transport::CoordinatorPort::wait_all_ready
+//! [`CoordinatorPort::broadcast`]: dptco_protocol::transport::CoordinatorPort::broadcast
+//! [`CoordinatorPort::wait_round`]: dptco_protocol::transport::CoordinatorPort::wait_round
 
-pub mod ipc;
+mod agent;
+mod cleanup;
+mod coordinator;
+mod error;
+mod listing;
+mod names;
+mod observer;
 pub mod placement;
+mod ports;
+mod services;
+mod transport;
+mod wait;
+
+#[cfg(test)]
+mod tests;
+
+pub use agent::AgentLink;
+pub use cleanup::{cleanup_run, leftover_files, CleanupReport};
+pub use coordinator::CoordinatorLink;
+pub use error::IpcError;
+pub use listing::{
+    NodeInfo, ObservedSample, PortInfo, PortRole, ServiceInfo, ServicePattern, TypeInfo,
+    WireMessage,
+};
+pub use names::{
+    agent_node_name, iceoryx_config, Svc, COORDINATOR_NODE_NAME, LIVENESS_PERIOD, OBSERVER_BUFFER,
+    OBSERVER_NODE_NAME, OBSERVER_SLOTS, SHM_DIR,
+};
+pub use observer::Observer;
+pub use transport::Iceoryx2;
+pub use wait::poll_listener;

@@ -279,13 +279,53 @@ mod tests {
         assert_eq!(observer_cpus(Placement::Spread, &allowed), vec![0, 1]);
     }
 
+    /// The core the calling thread runs on now.
+    fn current_cpu() -> usize {
+        // SAFETY: sched_getcpu has no preconditions.
+        let cpu = unsafe { libc::sched_getcpu() };
+        usize::try_from(cpu).expect("sched_getcpu failed")
+    }
+
     #[test]
-    fn this_process_has_an_allowed_core() {
+    fn the_run_starts_on_the_current_core() {
         let allowed = allowed_cpus().unwrap();
         assert!(!allowed.is_empty());
-        let mut run = run_cpus().unwrap();
-        run.sort_unstable();
-        assert_eq!(run, allowed);
+        assert!(allowed.windows(2).all(|w| w[0] < w[1]), "{allowed:?}");
+        let last = *allowed.last().unwrap();
+        // On a thread of its own, moved to the last allowed core and then allowed every core
+        // again: it stays where it is until the scheduler moves it, so with two cores or more
+        // the current core is usually not the first allowed one.
+        std::thread::spawn(move || {
+            pin_self(last).unwrap();
+            set_affinity(cpu_set_of(&allowed).unwrap()).unwrap();
+            assert_eq!(allowed_cpus().unwrap(), allowed);
+            // The kernel may still move the thread between any two calls: take a sample during
+            // which it stayed on one core (a migration within microseconds is rare).
+            let (here, run) = (0..1000)
+                .find_map(|_| {
+                    let before = current_cpu();
+                    let run = run_cpus().unwrap();
+                    (current_cpu() == before).then_some((before, run))
+                })
+                .expect("the thread migrated during each of 1000 calls");
+            assert!(allowed.contains(&here), "core {here} not in {allowed:?}");
+            assert_eq!(
+                run.first(),
+                Some(&here),
+                "{run:?} must start on core {here}"
+            );
+            // Then every other allowed core once, in increasing order from `here` on,
+            // wrapping around.
+            let at = allowed.iter().position(|&c| c == here).unwrap();
+            let expected: Vec<usize> = allowed[at..]
+                .iter()
+                .chain(&allowed[..at])
+                .copied()
+                .collect();
+            assert_eq!(run, expected);
+        })
+        .join()
+        .unwrap();
     }
 
     #[test]

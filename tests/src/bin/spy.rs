@@ -28,7 +28,7 @@
 //! Exit code 0 when the `Stop` tick was seen, 1 otherwise (the file is written in both cases),
 //! 2 on bad arguments.
 
-use dptco_iox::ipc::{
+use dptco_iox::{
     NodeInfo, ObservedSample, Observer, PortInfo, ServiceInfo, TypeInfo, WireMessage,
     COORDINATOR_NODE_NAME, LIVENESS_PERIOD,
 };

@@ -1,0 +1,261 @@
+//! [`CoordinatorLink`], the coordinator's end of a run: it creates every service of the run,
+//! broadcasts the clock's ticks and collects the agents' reports, checking on the agents'
+//! nodes while it waits.
+
+use crate::cleanup::cleanup_run;
+use crate::error::IpcError;
+use crate::names::{agent_node_name, iceoryx_config, Svc, COORDINATOR_NODE_NAME, LIVENESS_PERIOD};
+use crate::ports::{Reader, Writer};
+use crate::services::{create_node, Access, HeldServices, RunServices};
+use crate::wait::{liveness_of, Liveness};
+use dptco_engine::clock::Tick;
+use dptco_protocol::tag::Tag;
+use dptco_protocol::transport::{CoordinatorPort, LinkOptions, RoundError, RunConfig};
+use dptco_protocol::wire::{Done, DoneKind, TickKind, WireTick};
+use iceoryx2::config::Config;
+use iceoryx2::prelude::*;
+use std::fmt::Debug;
+use std::time::Instant;
+
+/// A coordinator wait's failure.
+type WaitError = RoundError<IpcError>;
+
+/// The coordinator's end of a run: owns every service, broadcasts ticks and collects reports.
+/// Its round methods are those of [`CoordinatorPort`].
+pub struct CoordinatorLink {
+    cfg: RunConfig,
+    config: Config,
+    agent_names: Vec<String>,
+    // Ports first: fields drop in order, ports before their services, services before the node.
+    clock: Writer<WireTick>,
+    done: Reader<Done>,
+    /// Publisher id of each agent's done port, learned from its hello.
+    origins: Vec<Option<u128>>,
+    last_k: u64,
+    stopped: bool,
+    _services: HeldServices,
+    _node: Node<Svc>,
+}
+
+impl CoordinatorLink {
+    /// Removes the leftovers of a previous run with the same id ([`cleanup_run`]), then creates
+    /// the coordinator node and every service of the run. Fails with [`IpcError::RunInUse`] if
+    /// processes of a run with that id are still alive. Call before starting any agent.
+    pub fn create(cfg: &RunConfig) -> Result<Self, IpcError> {
+        Self::create_with(cfg, &LinkOptions::default())
+    }
+
+    /// [`CoordinatorLink::create`] with optional services: with
+    /// [`LinkOptions::key_exchange`] also one key service per agent.
+    pub fn create_with(cfg: &RunConfig, options: &LinkOptions) -> Result<Self, IpcError> {
+        cfg.validate()?;
+        cleanup_run(&cfg.run_id)?;
+        let config = iceoryx_config(&cfg.run_id)?;
+        let node = create_node(&config, COORDINATOR_NODE_NAME)?;
+        let n = cfg.n_agents;
+        let services = RunServices::new(&node, cfg, Access::Create);
+        let clock = services.clock()?;
+        let done = services.done()?;
+        let estimates = (0..n)
+            .map(|j| services.estimate(j))
+            .collect::<Result<Vec<_>, _>>()?;
+        let keys = (0..n)
+            .filter(|_| options.key_exchange)
+            .map(|j| services.key(j))
+            .collect::<Result<Vec<_>, _>>()?;
+
+        Ok(Self {
+            cfg: cfg.clone(),
+            config,
+            agent_names: (0..n).map(agent_node_name).collect(),
+            clock: clock.writer()?,
+            done: done.reader()?,
+            origins: vec![None; n],
+            last_k: 0,
+            stopped: false,
+            _services: HeldServices::new(clock, done, estimates, keys),
+            _node: node,
+        })
+    }
+
+    /// The run this link belongs to.
+    pub fn run_config(&self) -> &RunConfig {
+        &self.cfg
+    }
+
+    /// Publishes `tick` to every agent and wakes them. A [`TickKind::Stop`] or
+    /// [`TickKind::Abort`] tick marks the run as stopped.
+    fn send(&mut self, tick: &WireTick) -> Result<(), IpcError> {
+        self.clock.send(*tick)?;
+        self.last_k = tick.k;
+        if matches!(tick.kind(), Some(TickKind::Stop | TickKind::Abort)) {
+            self.stopped = true;
+        }
+        Ok(())
+    }
+
+    /// Waits for a `kind` message tagged `tag` from every agent.
+    fn collect(&mut self, kind: DoneKind, tag: Tag, deadline: Instant) -> Result<(), WaitError> {
+        let n = self.cfg.n_agents;
+        let mut got = vec![false; n];
+        let mut remaining = n;
+        let mut next_check = Instant::now() + LIVENESS_PERIOD;
+        let mut check_now = false;
+        loop {
+            remaining -= self.drain_done(kind, tag, &mut got)?;
+            if remaining == 0 {
+                return Ok(());
+            }
+            let now = Instant::now();
+            if check_now || now >= next_check || now >= deadline {
+                self.check_agents(&got)?;
+                next_check = now + LIVENESS_PERIOD;
+            }
+            if now >= deadline {
+                // Reports that arrived during the last check still count.
+                remaining -= self.drain_done(kind, tag, &mut got)?;
+                if remaining == 0 {
+                    return Ok(());
+                }
+                let agents = (0..n).filter(|&i| !got[i]).collect();
+                return Err(RoundError::Timeout { agents });
+            }
+            let timeout = deadline.min(next_check).saturating_duration_since(now);
+            check_now = self.done.wait(timeout).map_err(RoundError::Transport)?;
+        }
+    }
+
+    /// Takes every pending report; returns how many agents newly matched.
+    fn drain_done(
+        &mut self,
+        kind: DoneKind,
+        tag: Tag,
+        got: &mut [bool],
+    ) -> Result<usize, WaitError> {
+        let mut newly = 0;
+        loop {
+            let sample = self.done.receive().map_err(RoundError::Transport)?;
+            let Some(sample) = sample else {
+                return Ok(newly);
+            };
+            let done = *sample.payload();
+            let origin = sample.origin().value();
+            drop(sample);
+            let bad = |reason: String| {
+                RoundError::Transport(IpcError::BadSample {
+                    service: self.done.name().to_owned(),
+                    reason,
+                })
+            };
+            let agent = done.agent as usize;
+            if agent >= self.cfg.n_agents {
+                return Err(bad(format!("report from unknown agent {agent}")));
+            }
+            let Some(done_kind) = done.kind() else {
+                return Err(bad(format!(
+                    "agent {agent} sent unknown kind {}",
+                    done.kind
+                )));
+            };
+            match (done_kind, self.origins[agent]) {
+                (DoneKind::Hello, None) => self.origins[agent] = Some(origin),
+                (_, Some(known)) if known == origin => (),
+                _ => {
+                    return Err(bad(format!(
+                    "{done_kind:?} for agent {agent} from a publisher that is not agent {agent}'s"
+                )))
+                }
+            }
+            if done.status != Done::STATUS_OK {
+                return Err(RoundError::Reported {
+                    agent,
+                    status: done.status,
+                });
+            }
+            if done_kind == kind && done.tag() == tag && !got[agent] {
+                got[agent] = true;
+                newly += 1;
+            } else {
+                tracing::debug!(
+                    agent,
+                    ?done,
+                    ?kind,
+                    ?tag,
+                    "ignoring report of another round"
+                );
+            }
+        }
+    }
+
+    /// Fails with [`RoundError::Dead`] naming the lowest-indexed agent, among those whose report
+    /// is still missing, whose node is dead, or gone after it said hello. An agent that dies
+    /// after reporting is caught by the next wait, where its report is missing.
+    fn check_agents(&self, got: &[bool]) -> Result<(), WaitError> {
+        let states = liveness_of(&self.config, &self.cfg.run_id, &self.agent_names)
+            .map_err(RoundError::Transport)?;
+        for (agent, state) in states.iter().enumerate() {
+            let gone = *state == Liveness::Absent && self.origins[agent].is_some();
+            if !got[agent] && (*state == Liveness::Dead || gone) {
+                return Err(RoundError::Dead { agent });
+            }
+        }
+        Ok(())
+    }
+}
+
+impl Debug for CoordinatorLink {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("CoordinatorLink")
+            .field("run_id", &self.cfg.run_id)
+            .field("n_agents", &self.cfg.n_agents)
+            .field("last_k", &self.last_k)
+            .field("stopped", &self.stopped)
+            .finish_non_exhaustive()
+    }
+}
+
+impl CoordinatorPort for CoordinatorLink {
+    type Error = IpcError;
+
+    /// Waits for a hello from every agent, broadcasts [`TickKind::Connected`], then waits until
+    /// every agent has published its initial estimate and announced itself ready. Errors name
+    /// the dead, failing or missing agents.
+    fn wait_all_ready(&mut self, deadline: Instant) -> Result<(), WaitError> {
+        self.collect(DoneKind::Hello, Tag::START, deadline)?;
+        self.send(&WireTick::control(TickKind::Connected, 0))
+            .map_err(RoundError::Transport)?;
+        self.collect(DoneKind::Ready, Tag::START, deadline)
+    }
+
+    /// Publishes round `(tick.k, stage)` to every agent and wakes them.
+    fn broadcast(&mut self, tick: &Tick, stage: u32) -> Result<(), IpcError> {
+        self.send(&WireTick::round(tick, stage))
+    }
+
+    /// Blocks until every agent reported round `tag` or `deadline` passes. Fails with
+    /// [`RoundError::Reported`] on the first non-zero status, [`RoundError::Dead`] when an agent
+    /// process is found dead, [`RoundError::Timeout`] listing the agents still missing.
+    fn wait_round(&mut self, tag: Tag, deadline: Instant) -> Result<(), WaitError> {
+        self.collect(DoneKind::Round, tag, deadline)
+    }
+
+    /// Broadcasts [`TickKind::Stop`].
+    fn stop(&mut self) -> Result<(), IpcError> {
+        self.send(&WireTick::stop(self.last_k))
+    }
+
+    /// Broadcasts [`TickKind::Abort`].
+    fn abort(&mut self) -> Result<(), IpcError> {
+        self.send(&WireTick::abort(self.last_k))
+    }
+}
+
+impl Drop for CoordinatorLink {
+    fn drop(&mut self) {
+        if !self.stopped {
+            if let Err(e) = self.abort() {
+                tracing::warn!(run = %self.cfg.run_id, "abort on drop failed: {e}");
+            }
+        }
+    }
+}
