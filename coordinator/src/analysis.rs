@@ -3,24 +3,21 @@
 //! `z*`, the per-agent errors and the design-condition warnings, and completes `summary.json`.
 
 use anyhow::{Context, Result};
-use dptco_formats::output::{self, AgentOutcome, RunRecord, Summary, Trajectory};
+use dptco_formats::output::{self, AgentOutcome, RunRecord, Summary};
 use dptco_formats::scenario::Scenario;
 use std::path::Path;
 
 /// Complete `out/summary.json` from the coordinator's record and the agents' trajectory files.
 pub fn complete_summary(scenario: &Scenario, out: &Path) -> Result<Summary> {
-    let record = RunRecord::read(&out.join("summary.json")).map_err(anyhow::Error::msg)?;
+    let record = RunRecord::read(&out.join(output::SUMMARY_FILE))?;
     let privates = scenario.load_all_private()?;
     let mut outcomes = Vec::new();
     for p in &privates {
-        let path = out.join(output::csv_name(p.id));
-        let traj = Trajectory::read(&path).map_err(anyhow::Error::msg)?;
-        outcomes.push(AgentOutcome::from_trajectory(p.id, &traj).map_err(anyhow::Error::msg)?);
+        outcomes.push(AgentOutcome::read(out, p.id)?.1);
     }
-    let summary =
-        output::summarize(scenario, &privates, &outcomes, record).map_err(anyhow::Error::msg)?;
-    output::write_summary(out, &summary)
-        .with_context(|| format!("cannot write {}", out.display()))?;
+    let summary = output::summarize(scenario, &privates, &outcomes, record)
+        .with_context(|| format!("cannot analyse {}", out.display()))?;
+    output::write_summary(out, &summary)?;
     Ok(summary)
 }
 

@@ -8,9 +8,9 @@
 
 use crate::cli::ReportArgs;
 use anyhow::{bail, Result};
-use dptco_formats::output::RunRecord;
+use dptco_formats::output::{RunRecord, SUMMARY_FILE};
 use dptco_formats::scenario::{Overrides, Scenario, PUBLIC_FILE};
-use dptco_report::{Outcome, RunData};
+use dptco_report::{Outcome, ReportError, RunData};
 use std::path::PathBuf;
 
 /// Name of the folder inside the output directory that receives the report.
@@ -18,9 +18,9 @@ pub const REPORT_DIR: &str = "report";
 
 /// Write the report and print the table and where the files are.
 pub fn run(args: &ReportArgs) -> Result<()> {
-    let record = RunRecord::read(&args.dir.join("summary.json")).map_err(anyhow::Error::msg)?;
+    let record = RunRecord::read(&args.dir.join(SUMMARY_FILE))?;
     let scenario = locate(args, &record)?;
-    let data = RunData::load(scenario, &args.dir)?;
+    let data = RunData::load(scenario, &args.dir).map_err(bad_input_stays_visible)?;
     let report = dptco_report::write(&data, &args.dir.join(REPORT_DIR))?;
     if !args.quiet {
         print!("{}", dptco_report::table::table(&data));
@@ -38,6 +38,15 @@ pub fn run(args: &ReportArgs) -> Result<()> {
     }
     println!("report: {}", report.markdown.display());
     Ok(())
+}
+
+/// A report error as an `anyhow` error whose chain still holds a scenario error as such, so
+/// that a bad private file keeps the bad-input exit code (`cli::exit_code`).
+fn bad_input_stays_visible(e: ReportError) -> anyhow::Error {
+    match e {
+        ReportError::Scenario(e) => e.into(),
+        other => other.into(),
+    }
 }
 
 /// The overrides that reproduce the run's public scenario from its files.
@@ -68,7 +77,7 @@ fn locate(args: &ReportArgs, record: &RunRecord) -> Result<Scenario> {
         ),
         (None, None) => bail!(
             "{} does not record the run's scenario directory: pass --scenario DIR",
-            args.dir.join("summary.json").display()
+            args.dir.join(SUMMARY_FILE).display()
         ),
     };
     let topology = args

@@ -5,7 +5,7 @@
 //! the summary that reads all private files, and it recomputes the centralised optimum `z*`
 //! rather than trusting a summary written by another version.
 
-use anyhow::{bail, Context, Result};
+use crate::error::ReportError;
 use dptco_formats::output::{self, AgentOutcome, RunRecord, Summary, Trajectory};
 use dptco_formats::scenario::{PrivateSpec, Scenario};
 use std::path::{Path, PathBuf};
@@ -27,21 +27,24 @@ pub struct RunData {
 
 impl RunData {
     /// Read the output directory `dir` of a run of `scenario`.
-    pub fn load(scenario: Scenario, dir: &Path) -> Result<RunData> {
-        let record = RunRecord::read(&dir.join("summary.json")).map_err(anyhow::Error::msg)?;
+    pub fn load(scenario: Scenario, dir: &Path) -> Result<RunData, ReportError> {
+        let record = RunRecord::read(&dir.join(output::SUMMARY_FILE))?;
         check_matches(&scenario, &record)?;
         let privates = scenario.load_all_private()?;
         let mut trajectories = Vec::new();
         let mut outcomes = Vec::new();
         for p in &privates {
-            let traj =
-                Trajectory::read(&dir.join(output::csv_name(p.id))).map_err(anyhow::Error::msg)?;
-            outcomes.push(AgentOutcome::from_trajectory(p.id, &traj).map_err(anyhow::Error::msg)?);
+            let (traj, outcome) = AgentOutcome::read(dir, p.id)?;
+            outcomes.push(outcome);
             trajectories.push(traj);
         }
-        let summary = output::summarize(&scenario, &privates, &outcomes, record)
-            .map_err(anyhow::Error::msg)
-            .with_context(|| format!("cannot analyse {}", dir.display()))?;
+        let summary =
+            output::summarize(&scenario, &privates, &outcomes, record).map_err(|cause| {
+                ReportError::Analysis {
+                    dir: dir.to_path_buf(),
+                    cause,
+                }
+            })?;
         Ok(RunData {
             dir: dir.to_path_buf(),
             scenario,
@@ -64,13 +67,15 @@ impl RunData {
 
 /// Refuse a scenario that is not the one the run used: another name, topology, agent count,
 /// `T` or `t0` would make every figure wrong without any visible sign.
-pub fn check_matches(scenario: &Scenario, record: &RunRecord) -> Result<()> {
+pub fn check_matches(scenario: &Scenario, record: &RunRecord) -> Result<(), ReportError> {
     let s = &scenario.spec;
-    let mismatch = |what: &str, run: String, here: String| -> Result<()> {
-        bail!(
-            "scenario {} does not match the run: the run has {what} {run}, the scenario {here}",
-            scenario.dir.display()
-        )
+    let mismatch = |what: &'static str, run: String, here: String| -> Result<(), ReportError> {
+        Err(ReportError::Mismatch {
+            dir: scenario.dir.clone(),
+            what,
+            run,
+            here,
+        })
     };
     if s.name != record.scenario {
         mismatch("scenario name", record.scenario.clone(), s.name.clone())?;

@@ -2,6 +2,7 @@
 //! DejaVu Sans (`assets/DejaVuSans.ttf`, licence in `assets/DejaVuSans-LICENSE.txt`). It has
 //! the Greek letters, superscripts and symbols the labels use.
 
+use crate::error::ReportError;
 use plotters::style::{register_font, FontStyle};
 use std::sync::OnceLock;
 
@@ -11,10 +12,13 @@ pub const FAMILY: &str = "sans-serif";
 static DEJAVU_SANS: &[u8] = include_bytes!("../assets/DejaVuSans.ttf");
 
 /// Register the embedded font with `plotters` (once per process).
-pub fn register() -> anyhow::Result<()> {
+pub fn register() -> Result<(), ReportError> {
     static REGISTERED: OnceLock<bool> = OnceLock::new();
     let ok =
         *REGISTERED.get_or_init(|| register_font(FAMILY, FontStyle::Normal, DEJAVU_SANS).is_ok());
-    anyhow::ensure!(ok, "the embedded font cannot be parsed");
-    Ok(())
+    if ok {
+        Ok(())
+    } else {
+        Err(ReportError::Font)
+    }
 }

@@ -6,10 +6,12 @@
 //! - [`series`]: the curves (`e_r`, its rate, tracking errors, positions, adaptive states);
 //! - [`axis`]: tick positions and log axes that clamp zeros visibly;
 //! - [`figures`]: drawing, with `plotters` and an embedded font;
-//! - [`table`], [`markdown`]: the text outputs.
+//! - [`table`], [`markdown`]: the text outputs;
+//! - [`error`]: what can go wrong ([`ReportError`]).
 
 pub mod axis;
 pub mod data;
+pub mod error;
 pub mod figures;
 mod font;
 pub mod markdown;
@@ -18,9 +20,9 @@ pub mod series;
 pub mod table;
 
 pub use data::RunData;
+pub use error::{DrawError, NotApplicable, ReportError};
 pub use figures::{Kind, Outcome, Rendered};
 
-use anyhow::{Context, Result};
 use std::path::{Path, PathBuf};
 
 /// Name of the report file.
@@ -38,12 +40,17 @@ pub struct Report {
 }
 
 /// Render every figure of `run` into `dir` (created if missing) and write `dir/report.md`.
-pub fn write(run: &RunData, dir: &Path) -> Result<Report> {
-    std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
+pub fn write(run: &RunData, dir: &Path) -> Result<Report, ReportError> {
+    std::fs::create_dir_all(dir).map_err(|cause| ReportError::CreateDir {
+        path: dir.to_path_buf(),
+        cause,
+    })?;
     let figures = figures::render_all(run, dir)?;
     let text = markdown::markdown(run, &figures);
     let path = dir.join(REPORT_FILE);
-    std::fs::write(&path, text).with_context(|| format!("cannot write {}", path.display()))?;
+    if let Err(cause) = std::fs::write(&path, text) {
+        return Err(ReportError::Write { path, cause });
+    }
     Ok(Report {
         dir: dir.to_path_buf(),
         markdown: path,

@@ -9,6 +9,7 @@
 //! finite difference over the (geometrically crowding) rows would not be.
 
 use crate::data::RunData;
+use crate::error::NotApplicable;
 use dptco_formats::output::Trajectory;
 
 /// One agent's curve.
@@ -80,17 +81,18 @@ pub fn common_rows(trajectories: &[Trajectory]) -> usize {
         .count()
 }
 
-/// `||varpi - 1 z*||`, `||e_r||` and `||d e_r/dt||` over the common rows.
-pub fn generator(run: &RunData) -> Result<GeneratorSeries, String> {
+/// `||varpi - 1 z*||`, `||e_r||` and `||d e_r/dt||` over the common rows; `Err` says why
+/// the trajectories do not allow it.
+pub fn generator(run: &RunData) -> Result<GeneratorSeries, NotApplicable> {
     let trajs = &run.trajectories;
     let z = &run.summary.z_star;
     let m = z.len();
     for (tr, p) in trajs.iter().zip(&run.privates) {
         if tr.group(0, "p").len() != m || column(tr, "mu").is_none() {
-            return Err(format!(
+            return Err(NotApplicable(format!(
                 "agent-{}.csv has no `mu` or `p1..p{m}` columns (written by an older version)",
                 p.id
-            ));
+            )));
         }
     }
     let grad_star: Vec<Vec<f64>> = run

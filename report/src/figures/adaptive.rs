@@ -6,9 +6,10 @@ use super::curves::{time_axis, TIME};
 use super::style::{self, Curve};
 use crate::axis::{Axis, LogAxis};
 use crate::data::RunData;
+use crate::error::DrawError;
+use crate::error::NotApplicable;
 use crate::render::Picture;
 use crate::series::AdaptiveSeries;
-use anyhow::Result;
 use plotters::coord::Shift;
 use plotters::prelude::*;
 
@@ -25,8 +26,10 @@ pub struct Adaptive {
 
 impl Adaptive {
     /// Prepare from a run; `Err` says why the figure does not apply.
-    pub fn new(run: &RunData, series: Option<AdaptiveSeries>) -> Result<Adaptive, String> {
-        let series = series.ok_or("no agent has a Section VI adaptive controller")?;
+    pub fn new(run: &RunData, series: Option<AdaptiveSeries>) -> Result<Adaptive, NotApplicable> {
+        let series = series.ok_or_else(|| {
+            NotApplicable("no agent has a Section VI adaptive controller".to_string())
+        })?;
         let all = || {
             series
                 .theta_hat
@@ -84,7 +87,7 @@ impl Picture for Adaptive {
         (960, 880)
     }
 
-    fn draw<DB>(&self, root: &DrawingArea<DB, Shift>) -> Result<()>
+    fn draw<DB>(&self, root: &DrawingArea<DB, Shift>) -> Result<(), DrawError>
     where
         DB: DrawingBackend,
         DB::ErrorType: 'static,

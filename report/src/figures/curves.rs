@@ -5,9 +5,9 @@
 use super::style::{self, Curve};
 use crate::axis::{decades, Axis, Labels, LogAxis};
 use crate::data::RunData;
+use crate::error::DrawError;
 use crate::render::Picture;
 use crate::series::{AgentSeries, GeneratorSeries};
-use anyhow::Result;
 use plotters::coord::Shift;
 use plotters::prelude::*;
 
@@ -95,7 +95,7 @@ impl Picture for TimeLog {
         (960, 600)
     }
 
-    fn draw<DB>(&self, root: &DrawingArea<DB, Shift>) -> Result<()>
+    fn draw<DB>(&self, root: &DrawingArea<DB, Shift>) -> Result<(), DrawError>
     where
         DB: DrawingBackend,
         DB::ErrorType: 'static,
@@ -244,7 +244,7 @@ impl Picture for GeneratorError {
         (1280, 560)
     }
 
-    fn draw<DB>(&self, root: &DrawingArea<DB, Shift>) -> Result<()>
+    fn draw<DB>(&self, root: &DrawingArea<DB, Shift>) -> Result<(), DrawError>
     where
         DB: DrawingBackend,
         DB::ErrorType: 'static,

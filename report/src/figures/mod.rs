@@ -11,9 +11,9 @@ mod plane;
 mod style;
 
 use crate::data::RunData;
+use crate::error::{NotApplicable, ReportError};
 use crate::render::{self, Picture};
 use crate::series;
-use anyhow::Result;
 use std::path::{Path, PathBuf};
 
 /// The kinds of figure, in report order.
@@ -99,7 +99,7 @@ fn write(
     dir: &Path,
     caption: String,
     notes: &[String],
-) -> Result<Outcome> {
+) -> Result<Outcome, ReportError> {
     let (png, svg) = render::save(picture, &dir.join(kind.stem()))?;
     let mut caption = caption;
     for n in notes {
@@ -115,7 +115,7 @@ fn write(
 }
 
 /// Render every figure that applies to `run` into `dir`.
-pub fn render_all(run: &RunData, dir: &Path) -> Result<Vec<Outcome>> {
+pub fn render_all(run: &RunData, dir: &Path) -> Result<Vec<Outcome>, ReportError> {
     let generator = series::generator(run);
     Ok(vec![
         positions(run, dir)?,
@@ -132,14 +132,14 @@ pub fn render_all(run: &RunData, dir: &Path) -> Result<Vec<Outcome>> {
     ])
 }
 
-fn skipped(kind: Kind, reason: &str) -> Outcome {
+fn skipped(kind: Kind, reason: &NotApplicable) -> Outcome {
     Outcome::Skipped {
         kind,
         reason: reason.to_string(),
     }
 }
 
-fn positions(run: &RunData, dir: &Path) -> Result<Outcome> {
+fn positions(run: &RunData, dir: &Path) -> Result<Outcome, ReportError> {
     let fig = match plane::Positions::new(run) {
         Ok(fig) => fig,
         Err(why) => return Ok(skipped(Kind::Positions, &why)),
@@ -166,7 +166,11 @@ fn positions(run: &RunData, dir: &Path) -> Result<Outcome> {
     write(Kind::Positions, &fig, dir, caption, fig.notes())
 }
 
-fn residual(run: &RunData, g: &series::GeneratorSeries, dir: &Path) -> Result<Outcome> {
+fn residual(
+    run: &RunData,
+    g: &series::GeneratorSeries,
+    dir: &Path,
+) -> Result<Outcome, ReportError> {
     let fig = curves::residual(run, g);
     let caption = "‖e_r(t)‖ and ‖de_r/dt(t)‖ against t, log scale, where \
          e_r = [ϖ − 1⊗z*; p + ∇F(1⊗z*)] is stacked over all agents and de_r/dt is the \
@@ -177,7 +181,7 @@ fn residual(run: &RunData, g: &series::GeneratorSeries, dir: &Path) -> Result<Ou
     write(Kind::Residual, &fig, dir, caption, fig.clamping())
 }
 
-fn tracking(run: &RunData, dir: &Path) -> Result<Outcome> {
+fn tracking(run: &RunData, dir: &Path) -> Result<Outcome, ReportError> {
     let fig = curves::tracking(run, &series::tracking(run));
     let formation = run
         .privates
@@ -191,7 +195,7 @@ fn tracking(run: &RunData, dir: &Path) -> Result<Outcome> {
     write(Kind::Tracking, &fig, dir, caption, fig.clamping())
 }
 
-fn adaptive(run: &RunData, dir: &Path) -> Result<Outcome> {
+fn adaptive(run: &RunData, dir: &Path) -> Result<Outcome, ReportError> {
     let fig = match adaptive::Adaptive::new(run, series::adaptive(run)) {
         Ok(fig) => fig,
         Err(why) => return Ok(skipped(Kind::Adaptive, &why)),
@@ -205,7 +209,11 @@ fn adaptive(run: &RunData, dir: &Path) -> Result<Outcome> {
     write(Kind::Adaptive, &fig, dir, caption, fig.clamping())
 }
 
-fn generator_error(run: &RunData, g: &series::GeneratorSeries, dir: &Path) -> Result<Outcome> {
+fn generator_error(
+    run: &RunData,
+    g: &series::GeneratorSeries,
+    dir: &Path,
+) -> Result<Outcome, ReportError> {
     let fig = curves::GeneratorError::new(run, g);
     let caption = "Generator error ‖ϖ(t) − 1⊗z*‖ (all agents stacked) against t (left, log \
          scale) and against T − t on log-log axes (right, time running left to right). The \

@@ -6,9 +6,10 @@
 use super::style::{self, Curve};
 use crate::axis::Axis;
 use crate::data::RunData;
+use crate::error::DrawError;
+use crate::error::NotApplicable;
 use crate::render::Picture;
 use crate::series;
-use anyhow::Result;
 use dptco_engine::objective::Objective;
 use plotters::coord::Shift;
 use plotters::prelude::*;
@@ -27,12 +28,12 @@ const SIZE: (u32, u32) = (900, 780);
 
 impl Positions {
     /// Prepare from a run; `Err` says why the figure does not apply.
-    pub fn new(run: &RunData) -> Result<Positions, String> {
+    pub fn new(run: &RunData) -> Result<Positions, NotApplicable> {
         let m = run.summary.z_star.len();
         if m < 2 {
-            return Err(format!(
+            return Err(NotApplicable(format!(
                 "the outputs are {m}-dimensional: positions in the plane need 2 components"
-            ));
+            )));
         }
         let paths: Vec<(u32, Vec<(f64, f64)>)> =
             run.ids().into_iter().zip(series::positions(run)).collect();
@@ -167,7 +168,7 @@ impl Picture for Positions {
         SIZE
     }
 
-    fn draw<DB>(&self, root: &DrawingArea<DB, Shift>) -> Result<()>
+    fn draw<DB>(&self, root: &DrawingArea<DB, Shift>) -> Result<(), DrawError>
     where
         DB: DrawingBackend,
         DB::ErrorType: 'static,

@@ -2,8 +2,8 @@
 //! bottom), charts on [`Axis`] pairs with their mesh, curves with breaks, legends.
 
 use crate::axis::Axis;
+use crate::error::DrawError;
 use crate::font::FAMILY;
-use anyhow::Result;
 use plotters::coord::ranged1d::{DefaultFormatting, KeyPointHint, Ranged};
 use plotters::coord::types::RangedCoordf64;
 use plotters::coord::Shift;
@@ -102,7 +102,7 @@ pub fn page<DB>(
     root: &DrawingArea<DB, Shift>,
     title: &str,
     notes: &[String],
-) -> Result<DrawingArea<DB, Shift>>
+) -> Result<DrawingArea<DB, Shift>, DrawError>
 where
     DB: DrawingBackend,
     DB::ErrorType: 'static,
@@ -129,7 +129,7 @@ pub fn chart<'a, DB>(
     x_desc: &str,
     y: &Axis,
     y_desc: &str,
-) -> Result<Chart<'a, DB>>
+) -> Result<Chart<'a, DB>, DrawError>
 where
     DB: DrawingBackend,
     DB::ErrorType: 'static,
@@ -230,7 +230,7 @@ fn thin<DB: DrawingBackend>(chart: &Chart<'_, DB>, seg: Vec<(f64, f64)>) -> Vec<
 }
 
 /// Draw curves (each with a legend entry, if labelled).
-pub fn draw_curves<DB>(chart: &mut Chart<'_, DB>, curves: &[Curve]) -> Result<()>
+pub fn draw_curves<DB>(chart: &mut Chart<'_, DB>, curves: &[Curve]) -> Result<(), DrawError>
 where
     DB: DrawingBackend,
     DB::ErrorType: 'static,
@@ -259,7 +259,7 @@ where
 }
 
 /// A dashed vertical line at `x` across the chart, labelled at the top.
-pub fn vline<DB>(chart: &mut Chart<'_, DB>, x: f64, label: &str) -> Result<()>
+pub fn vline<DB>(chart: &mut Chart<'_, DB>, x: f64, label: &str) -> Result<(), DrawError>
 where
     DB: DrawingBackend,
     DB::ErrorType: 'static,
@@ -287,7 +287,10 @@ where
 }
 
 /// Draw the legend box of the labelled series.
-pub fn legend<'a, DB>(chart: &mut Chart<'a, DB>, position: SeriesLabelPosition) -> Result<()>
+pub fn legend<'a, DB>(
+    chart: &mut Chart<'a, DB>,
+    position: SeriesLabelPosition,
+) -> Result<(), DrawError>
 where
     DB: DrawingBackend + 'a,
     DB::ErrorType: 'static,

@@ -7,9 +7,11 @@
 //! tests rely on it). Rows are copied into a shared mapping of the file ([`TrajectoryWriter`]),
 //! so a killed agent's file keeps every completed tick; the zero tail it leaves is cut by
 //! [`trim_zero_tail`], and [`Trajectory::read`] ignores it.
+//!
+//! Every error is an [`OutputError`]; those about a file name it.
 
 use crate::append_file::AppendFile;
-pub use crate::append_file::{trim_zero_tail, whole_lines};
+pub use crate::append_file::{trim_zero_tail, whole_lines, AppendError};
 use crate::conditions;
 use crate::scenario::{PrivateSpec, PublicSpec, Scenario};
 use dptco_engine::engine::Row;
@@ -17,6 +19,112 @@ use dptco_engine::solver;
 use serde::{Deserialize, Serialize};
 use std::io::Write;
 use std::path::{Path, PathBuf};
+use thiserror::Error;
+
+/// File name of a run's summary inside its output directory.
+pub const SUMMARY_FILE: &str = "summary.json";
+
+/// What can go wrong reading or writing a run's outputs. Every variant about a file names it;
+/// causes are quoted in the message and deliberately not error `source`s, so that an error
+/// chain printed with `{:#}` does not repeat them.
+#[derive(Debug, Error)]
+pub enum OutputError {
+    /// A file could not be created, read or written.
+    #[error("{path}: cannot {action}: {cause}")]
+    Io {
+        /// The file.
+        path: PathBuf,
+        /// What was being done: `read`, `create`, `write the header`, `write`.
+        action: &'static str,
+        /// The cause.
+        cause: std::io::Error,
+    },
+    /// Appending a trajectory row or finishing the file failed (the message names the file).
+    #[error(transparent)]
+    Append(#[from] AppendError),
+    /// A trajectory file is not UTF-8.
+    #[error("{path}: not UTF-8: {cause}")]
+    NotUtf8 {
+        /// The file.
+        path: PathBuf,
+        /// The decoder's message.
+        cause: std::str::Utf8Error,
+    },
+    /// A trajectory file has no header line.
+    #[error("{path}: empty file")]
+    Empty {
+        /// The file.
+        path: PathBuf,
+    },
+    /// A value of a trajectory line is not a number.
+    #[error("{path}: line {line}: {cause}")]
+    Number {
+        /// The file.
+        path: PathBuf,
+        /// Line number, from 1 (the header).
+        line: usize,
+        /// The parser's message.
+        cause: std::num::ParseFloatError,
+    },
+    /// A trajectory line has another number of values than the header has columns.
+    #[error("{path}: line {line}: {values} values for {columns} columns")]
+    Width {
+        /// The file.
+        path: PathBuf,
+        /// Line number, from 1 (the header).
+        line: usize,
+        /// Values on the line.
+        values: usize,
+        /// Columns of the header.
+        columns: usize,
+    },
+    /// A trajectory without a single row: there is no final state to summarise.
+    #[error("{}agent {id}: trajectory has no rows", file_prefix(.path))]
+    NoRows {
+        /// The agent.
+        id: u32,
+        /// The trajectory file, when the trajectory was read from one.
+        path: Option<PathBuf>,
+    },
+    /// `summary.json` is not valid JSON or not a run record.
+    #[error("{path}: {cause}")]
+    Json {
+        /// The file.
+        path: PathBuf,
+        /// The parser's message, with line and column.
+        cause: serde_json::Error,
+    },
+    /// A summary could not be serialised.
+    #[error("{path}: cannot serialise the summary: {cause}")]
+    Serialise {
+        /// The file it was meant for.
+        path: PathBuf,
+        /// The serialiser's message.
+        cause: serde_json::Error,
+    },
+    /// The centralised solver found no optimum `z*` to compare the run with.
+    #[error("scenario `{scenario}`: the centralised solver did not converge")]
+    Solver {
+        /// The scenario's name.
+        scenario: String,
+    },
+}
+
+/// `"<path>: "`, or nothing without a path.
+fn file_prefix(path: &Option<PathBuf>) -> String {
+    path.as_ref()
+        .map(|p| format!("{}: ", p.display()))
+        .unwrap_or_default()
+}
+
+fn io_error(path: &Path, action: &'static str) -> impl FnOnce(std::io::Error) -> OutputError {
+    let path = path.to_path_buf();
+    move |cause| OutputError::Io {
+        path,
+        action,
+        cause,
+    }
+}
 
 /// File name of agent `id`'s trajectory.
 pub fn csv_name(id: u32) -> String {
@@ -73,51 +181,47 @@ fn push_csv_line(row: &Row, out: &mut String) {
 /// the zero tail the kill leaves.
 pub struct TrajectoryWriter {
     file: AppendFile,
-    path: PathBuf,
     /// The line being written, reused from row to row.
     line: String,
 }
 
 impl TrajectoryWriter {
     /// Create `dir/agent-<id>.csv` and write the header for rows shaped like `first`.
-    pub fn create(dir: &Path, id: u32, first: &Row) -> std::io::Result<Self> {
+    pub fn create(dir: &Path, id: u32, first: &Row) -> Result<Self, OutputError> {
         let path = dir.join(csv_name(id));
         let mut file = std::fs::OpenOptions::new()
             .read(true)
             .write(true)
             .create(true)
             .truncate(true)
-            .open(&path)?;
+            .open(&path)
+            .map_err(io_error(&path, "create"))?;
         let header = format!("{}\n", csv_header(first));
-        file.write_all(header.as_bytes())?;
+        file.write_all(header.as_bytes())
+            .map_err(io_error(&path, "write the header"))?;
         Ok(TrajectoryWriter {
-            file: AppendFile::new(file, header.len() as u64),
-            path,
+            file: AppendFile::new(file, header.len() as u64, path),
             line: String::new(),
         })
     }
 
     /// Append one whole row. An error names the file (a full disk, for instance).
-    pub fn write(&mut self, row: &Row) -> std::io::Result<()> {
+    pub fn write(&mut self, row: &Row) -> Result<(), OutputError> {
         self.line.clear();
         push_csv_line(row, &mut self.line);
         self.line.push('\n');
-        self.file
-            .append(self.line.as_bytes())
-            .map_err(|e| std::io::Error::new(e.kind(), format!("{}: {e}", self.path.display())))
+        Ok(self.file.append(self.line.as_bytes())?)
     }
 
     /// Ends the file: cuts it to its rows. Dropping the writer does the same, without the
     /// error; later writes fail.
-    pub fn finish(&mut self) -> std::io::Result<()> {
-        self.file
-            .finish()
-            .map_err(|e| std::io::Error::new(e.kind(), format!("{}: {e}", self.path.display())))
+    pub fn finish(&mut self) -> Result<(), OutputError> {
+        Ok(self.file.finish()?)
     }
 
     /// The file's path.
     pub fn path(&self) -> &Path {
-        &self.path
+        self.file.path()
     }
 }
 
@@ -134,28 +238,33 @@ impl Trajectory {
     /// Read a trajectory CSV.
     /// The zero tail of a file whose writer was killed (or is still writing) and the
     /// incomplete line before it are ignored ([`TrajectoryWriter`]).
-    pub fn read(path: &Path) -> Result<Trajectory, String> {
-        let bytes =
-            std::fs::read(path).map_err(|e| format!("{}: cannot read: {e}", path.display()))?;
-        let text = std::str::from_utf8(whole_lines(&bytes))
-            .map_err(|e| format!("{}: not UTF-8: {e}", path.display()))?;
+    pub fn read(path: &Path) -> Result<Trajectory, OutputError> {
+        let bytes = std::fs::read(path).map_err(io_error(path, "read"))?;
+        let text =
+            std::str::from_utf8(whole_lines(&bytes)).map_err(|cause| OutputError::NotUtf8 {
+                path: path.to_path_buf(),
+                cause,
+            })?;
         let mut lines = text.lines();
-        let header = lines
-            .next()
-            .ok_or_else(|| format!("{}: empty file", path.display()))?;
+        let header = lines.next().ok_or_else(|| OutputError::Empty {
+            path: path.to_path_buf(),
+        })?;
         let columns: Vec<String> = header.split(',').map(str::to_string).collect();
         let mut rows = Vec::new();
         for (n, line) in lines.enumerate() {
             let vals: Result<Vec<f64>, _> = line.split(',').map(str::parse::<f64>).collect();
-            let vals = vals.map_err(|e| format!("{}: line {}: {e}", path.display(), n + 2))?;
+            let vals = vals.map_err(|cause| OutputError::Number {
+                path: path.to_path_buf(),
+                line: n + 2,
+                cause,
+            })?;
             if vals.len() != columns.len() {
-                return Err(format!(
-                    "{}: line {}: {} values for {} columns",
-                    path.display(),
-                    n + 2,
-                    vals.len(),
-                    columns.len()
-                ));
+                return Err(OutputError::Width {
+                    path: path.to_path_buf(),
+                    line: n + 2,
+                    values: vals.len(),
+                    columns: columns.len(),
+                });
             }
             rows.push(vals);
         }
@@ -216,13 +325,28 @@ impl AgentOutcome {
         }
     }
 
-    /// From a trajectory file.
-    pub fn from_trajectory(id: u32, t: &Trajectory) -> Result<Self, String> {
+    /// Read agent `id`'s trajectory file `dir/agent-<id>.csv` and its outcome. Every error,
+    /// a trajectory without rows included, names the file.
+    pub fn read(dir: &Path, id: u32) -> Result<(Trajectory, AgentOutcome), OutputError> {
+        let path = dir.join(csv_name(id));
+        let trajectory = Trajectory::read(&path)?;
+        let outcome = AgentOutcome::from_trajectory(id, &trajectory).map_err(|e| match e {
+            OutputError::NoRows { id, .. } => OutputError::NoRows {
+                id,
+                path: Some(path),
+            },
+            other => other,
+        })?;
+        Ok((trajectory, outcome))
+    }
+
+    /// From a trajectory read back (see [`AgentOutcome::read`] for one read from a file).
+    pub fn from_trajectory(id: u32, t: &Trajectory) -> Result<Self, OutputError> {
         let last = t
             .rows
             .len()
             .checked_sub(1)
-            .ok_or_else(|| format!("agent {id}: trajectory has no rows"))?;
+            .ok_or(OutputError::NoRows { id, path: None })?;
         Ok(AgentOutcome {
             id,
             y_final: t.group(last, "y"),
@@ -348,10 +472,12 @@ impl RunRecord {
     }
 
     /// Read a record (or a full summary) from `summary.json`.
-    pub fn read(path: &Path) -> Result<RunRecord, String> {
-        let text = std::fs::read_to_string(path)
-            .map_err(|e| format!("{}: cannot read: {e}", path.display()))?;
-        serde_json::from_str(&text).map_err(|e| format!("{}: {e}", path.display()))
+    pub fn read(path: &Path) -> Result<RunRecord, OutputError> {
+        let text = std::fs::read_to_string(path).map_err(io_error(path, "read"))?;
+        serde_json::from_str(&text).map_err(|cause| OutputError::Json {
+            path: path.to_path_buf(),
+            cause,
+        })
     }
 }
 
@@ -396,7 +522,7 @@ pub fn summarize(
     privates: &[PrivateSpec],
     outcomes: &[AgentOutcome],
     run: RunRecord,
-) -> Result<Summary, String> {
+) -> Result<Summary, OutputError> {
     let objectives: Vec<_> = privates.iter().map(|p| p.objective.clone()).collect();
     let m = scenario.spec.dimension;
     let start: Vec<f64> = (0..m)
@@ -404,8 +530,9 @@ pub fn summarize(
             privates.iter().map(|p| p.generator.varpi0[c]).sum::<f64>() / privates.len() as f64
         })
         .collect();
-    let opt =
-        solver::solve(&objectives, &start).ok_or("the centralised solver did not converge")?;
+    let opt = solver::solve(&objectives, &start).ok_or_else(|| OutputError::Solver {
+        scenario: scenario.spec.name.clone(),
+    })?;
     let constants = conditions::generator_constants(scenario, privates, &opt.z);
     let warnings = conditions::warnings(scenario, privates, &constants);
     let mut per_agent = Vec::new();
@@ -441,10 +568,86 @@ pub fn summarize(
     })
 }
 
-/// Write `summary.json` (a [`Summary`] or a [`RunRecord`]) into `dir`.
-pub fn write_summary(dir: &Path, summary: &impl Serialize) -> std::io::Result<PathBuf> {
-    let path = dir.join("summary.json");
-    let text = serde_json::to_string_pretty(summary).map_err(std::io::Error::other)?;
-    std::fs::write(&path, text + "\n")?;
+/// Write `summary.json` (a [`Summary`] or a [`RunRecord`]) into `dir`; returns its path.
+pub fn write_summary(dir: &Path, summary: &impl Serialize) -> Result<PathBuf, OutputError> {
+    let path = dir.join(SUMMARY_FILE);
+    let text = match serde_json::to_string_pretty(summary) {
+        Ok(text) => text,
+        Err(cause) => return Err(OutputError::Serialise { path, cause }),
+    };
+    std::fs::write(&path, text + "\n").map_err(io_error(&path, "write"))?;
     Ok(path)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn scratch(name: &str) -> PathBuf {
+        let dir = std::env::temp_dir().join(format!("dptco-output-{}-{name}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        std::fs::create_dir_all(&dir).unwrap();
+        dir
+    }
+
+    /// The message of reading `text` as agent 4's trajectory.
+    fn read_error(dir: &Path, text: &[u8]) -> (PathBuf, String) {
+        let path = dir.join(csv_name(4));
+        std::fs::write(&path, text).unwrap();
+        (path, AgentOutcome::read(dir, 4).unwrap_err().to_string())
+    }
+
+    #[test]
+    fn trajectory_errors_name_the_file_and_the_line() {
+        let dir = scratch("trajectory");
+        let missing = AgentOutcome::read(&dir, 4).unwrap_err().to_string();
+        let path = dir.join("agent-4.csv");
+        assert!(
+            missing.starts_with(&format!("{}: cannot read: ", path.display())),
+            "{missing}"
+        );
+        let cases: [(&[u8], &str); 5] = [
+            (b"", "empty file"),
+            (b"t,mu\n0.0,1.0\n0.5,x\n", "line 3: invalid float literal"),
+            (b"t,mu\n0.0\n", "line 2: 1 values for 2 columns"),
+            (b"t,mu\n\xff\n", "not UTF-8"),
+            (b"t,mu\n", "agent 4: trajectory has no rows"),
+        ];
+        for (text, what) in cases {
+            let (path, message) = read_error(&dir, text);
+            let expected = format!("{}: {what}", path.display());
+            assert!(message.starts_with(&expected), "{message}");
+        }
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[test]
+    fn summary_errors_name_the_file() {
+        let dir = scratch("summary");
+        let path = dir.join(SUMMARY_FILE);
+        let missing = RunRecord::read(&path).unwrap_err().to_string();
+        assert!(
+            missing.starts_with(&format!("{}: cannot read: ", path.display())),
+            "{missing}"
+        );
+        std::fs::write(&path, "{\"scenario\": 3}").unwrap();
+        let invalid = RunRecord::read(&path).unwrap_err();
+        assert!(matches!(invalid, OutputError::Json { .. }), "{invalid:?}");
+        assert!(
+            invalid
+                .to_string()
+                .starts_with(&format!("{}: ", path.display())),
+            "{invalid}"
+        );
+        let unwritable = write_summary(&dir.join("no-such-dir"), &1).unwrap_err();
+        let expected = format!(
+            "{}: cannot write: ",
+            dir.join("no-such-dir").join(SUMMARY_FILE).display()
+        );
+        assert!(
+            unwritable.to_string().starts_with(&expected),
+            "{unwritable}"
+        );
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
 }

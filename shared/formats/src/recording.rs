@@ -12,7 +12,8 @@
 
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
-use std::io::Write;
+use std::fs::File;
+use std::io::{BufWriter, Write};
 use std::path::Path;
 use thiserror::Error;
 
@@ -90,16 +91,30 @@ pub enum WireRecord {
     },
 }
 
-/// Problems reading or writing a recording.
+/// Problems reading or writing a recording. Every message names the file; causes are quoted
+/// in the message and deliberately not error `source`s, so that an error chain printed with
+/// `{:#}` does not repeat them.
 #[derive(Debug, Error)]
 pub enum RecordingError {
     /// File system error.
-    #[error("{path}: {source}")]
+    #[error("{path}: cannot {action}: {cause}")]
     Io {
         /// The file.
         path: String,
+        /// What was being done: `read`, `create`, `write`, `flush`.
+        action: &'static str,
         /// Cause.
-        source: std::io::Error,
+        cause: std::io::Error,
+    },
+    /// A record cannot be encoded.
+    #[error("{path}: record {index} cannot be encoded: {reason}")]
+    Encode {
+        /// The file.
+        path: String,
+        /// Record number (0 = header).
+        index: usize,
+        /// Encoder message.
+        reason: String,
     },
     /// A record does not decode.
     #[error("{path}: record {index} does not decode: {reason}")]
@@ -124,28 +139,68 @@ pub enum RecordingError {
 /// Writes a recording record by record.
 pub struct RecordingWriter<W: Write> {
     out: W,
+    /// Where the records go, quoted by the errors.
+    path: String,
+    /// Records written so far, the header included.
+    count: usize,
+}
+
+impl RecordingWriter<BufWriter<File>> {
+    /// Create (or truncate) the file `path` and start a recording in it with its header.
+    pub fn create(path: &Path, header: &Header) -> Result<Self, RecordingError> {
+        let file = File::create(path).map_err(|cause| RecordingError::Io {
+            path: path.display().to_string(),
+            action: "create",
+            cause,
+        })?;
+        RecordingWriter::new(BufWriter::new(file), header, path)
+    }
 }
 
 impl<W: Write> RecordingWriter<W> {
-    /// Start a recording with its header.
-    pub fn new(mut out: W, header: &Header) -> std::io::Result<Self> {
-        out.write_all(&encode(header)?)?;
-        Ok(RecordingWriter { out })
+    /// Start a recording with its header in `out`; `path` names the destination in errors.
+    pub fn new(out: W, header: &Header, path: &Path) -> Result<Self, RecordingError> {
+        let mut writer = RecordingWriter {
+            out,
+            path: path.display().to_string(),
+            count: 0,
+        };
+        writer.put(header)?;
+        Ok(writer)
     }
 
     /// Append one record.
-    pub fn write(&mut self, record: &WireRecord) -> std::io::Result<()> {
-        self.out.write_all(&encode(record)?)
+    pub fn write(&mut self, record: &WireRecord) -> Result<(), RecordingError> {
+        self.put(record)
     }
 
     /// Flush buffered records.
-    pub fn flush(&mut self) -> std::io::Result<()> {
-        self.out.flush()
+    pub fn flush(&mut self) -> Result<(), RecordingError> {
+        self.out
+            .flush()
+            .map_err(|cause| self.io_error("flush", cause))
     }
-}
 
-fn encode<T: Serialize>(value: &T) -> std::io::Result<Vec<u8>> {
-    postcard::to_stdvec_cobs(value).map_err(std::io::Error::other)
+    fn put<T: Serialize>(&mut self, value: &T) -> Result<(), RecordingError> {
+        let bytes = postcard::to_stdvec_cobs(value).map_err(|e| RecordingError::Encode {
+            path: self.path.clone(),
+            index: self.count,
+            reason: e.to_string(),
+        })?;
+        self.out
+            .write_all(&bytes)
+            .map_err(|cause| self.io_error("write", cause))?;
+        self.count += 1;
+        Ok(())
+    }
+
+    fn io_error(&self, action: &'static str, cause: std::io::Error) -> RecordingError {
+        RecordingError::Io {
+            path: self.path.clone(),
+            action,
+            cause,
+        }
+    }
 }
 
 /// A recording read back.
@@ -164,9 +219,10 @@ impl Recording {
     /// Read a recording file; a final partial record (cut by a crash) is ignored.
     pub fn read(path: &Path) -> Result<Recording, RecordingError> {
         let name = path.display().to_string();
-        let bytes = std::fs::read(path).map_err(|source| RecordingError::Io {
+        let bytes = std::fs::read(path).map_err(|cause| RecordingError::Io {
             path: name.clone(),
-            source,
+            action: "read",
+            cause,
         })?;
         let mut frames: Vec<Vec<u8>> = Vec::new();
         let mut current = Vec::new();
@@ -281,7 +337,7 @@ mod tests {
             dimension: 2,
             agent_ids: vec![7, 9],
         };
-        let mut w = RecordingWriter::new(Vec::new(), &header).unwrap();
+        let mut w = RecordingWriter::new(Vec::new(), &header, Path::new("memory")).unwrap();
         let recs = vec![
             WireRecord::Estimate {
                 agent: 1,
@@ -340,5 +396,50 @@ mod tests {
             recs.len() - 1
         );
         std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    /// A destination that refuses every byte.
+    struct Full;
+
+    impl Write for Full {
+        fn write(&mut self, _: &[u8]) -> std::io::Result<usize> {
+            Err(std::io::Error::from_raw_os_error(28))
+        }
+        fn flush(&mut self) -> std::io::Result<()> {
+            Ok(())
+        }
+    }
+
+    #[test]
+    fn errors_name_the_file() {
+        let header = Header {
+            version: VERSION,
+            run: "r1".into(),
+            dimension: 1,
+            agent_ids: vec![1],
+        };
+        let path = Path::new("/dptco-no-such-dir/recording.postcard");
+        let err = RecordingWriter::create(path, &header)
+            .err()
+            .expect("refused");
+        assert!(
+            err.to_string()
+                .starts_with(&format!("{}: cannot create: ", path.display())),
+            "{err}"
+        );
+        let err = RecordingWriter::new(Full, &header, path)
+            .err()
+            .expect("refused");
+        assert!(
+            err.to_string()
+                .starts_with(&format!("{}: cannot write: ", path.display())),
+            "{err}"
+        );
+        let err = Recording::read(path).unwrap_err();
+        assert!(
+            err.to_string()
+                .starts_with(&format!("{}: cannot read: ", path.display())),
+            "{err}"
+        );
     }
 }

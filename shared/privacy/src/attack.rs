@@ -55,23 +55,44 @@ impl std::fmt::Display for View {
 }
 
 impl std::str::FromStr for View {
-    type Err = String;
+    type Err = ParseError;
 
     fn from_str(s: &str) -> Result<Self, Self::Err> {
         match s {
             "coordinator" => Ok(View::Coordinator),
             "all" => Ok(View::All),
             _ => match s.strip_prefix("neighbour:") {
-                Some(id) => id
-                    .parse()
-                    .map(View::Neighbour)
-                    .map_err(|e| format!("neighbour:J needs an agent id J: {e}")),
-                None => Err(format!(
-                    "unknown view {s:?}: expected coordinator, neighbour:J or all"
-                )),
+                Some(id) => {
+                    id.parse()
+                        .map(View::Neighbour)
+                        .map_err(|cause| ParseError::NeighbourId {
+                            text: id.to_string(),
+                            cause,
+                        })
+                }
+                None => Err(ParseError::UnknownView(s.to_string())),
             },
         }
     }
+}
+
+/// A [`View`] or a [`StandIn`] that does not parse (command-line values).
+#[derive(Debug, Clone, PartialEq, Eq, Error)]
+pub enum ParseError {
+    /// Not one of the views.
+    #[error("unknown view {0:?}: expected coordinator, neighbour:J or all")]
+    UnknownView(String),
+    /// `neighbour:J` with a `J` that is not an agent id.
+    #[error("neighbour:J needs an agent id J, not {text:?}: {cause}")]
+    NeighbourId {
+        /// What followed `neighbour:`.
+        text: String,
+        /// The integer parser's message.
+        cause: std::num::ParseIntError,
+    },
+    /// Not one of the stand-ins.
+    #[error("unknown stand-in {0:?}: expected seen-mean or target")]
+    UnknownStandIn(String),
 }
 
 /// Why an attack could not run.
@@ -144,15 +165,13 @@ pub enum StandIn {
 }
 
 impl std::str::FromStr for StandIn {
-    type Err = String;
+    type Err = ParseError;
 
     fn from_str(s: &str) -> Result<Self, Self::Err> {
         match s {
             "seen-mean" => Ok(StandIn::SeenMean),
             "target" => Ok(StandIn::Target),
-            _ => Err(format!(
-                "unknown stand-in {s:?}: expected seen-mean or target"
-            )),
+            _ => Err(ParseError::UnknownStandIn(s.to_string())),
         }
     }
 }
@@ -632,6 +651,26 @@ mod tests {
         ));
         assert_eq!("neighbour:4".parse::<View>().unwrap(), View::Neighbour(4));
         assert_eq!("all".parse::<View>().unwrap().to_string(), "all");
+    }
+
+    #[test]
+    fn bad_views_and_stand_ins_are_refused_with_the_choices() {
+        let err = "everyone".parse::<View>().unwrap_err();
+        assert_eq!(err, ParseError::UnknownView("everyone".into()));
+        assert!(
+            err.to_string().contains("coordinator, neighbour:J or all"),
+            "{err}"
+        );
+        let err = "neighbour:x".parse::<View>().unwrap_err();
+        assert!(matches!(err, ParseError::NeighbourId { ref text, .. } if text == "x"));
+        assert!(
+            err.to_string()
+                .starts_with("neighbour:J needs an agent id J"),
+            "{err}"
+        );
+        assert_eq!("target".parse::<StandIn>(), Ok(StandIn::Target));
+        let err = "mean".parse::<StandIn>().unwrap_err();
+        assert!(err.to_string().contains("seen-mean or target"), "{err}");
     }
 
     #[test]

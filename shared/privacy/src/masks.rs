@@ -31,9 +31,9 @@ const MASK_CONTEXT: &str =
 /// Failures of the key exchange.
 #[derive(Debug, Error)]
 pub enum PrivacyError {
-    /// The operating system's random source failed.
+    /// The operating system's random source failed (the cause is quoted in the message).
     #[error("cannot draw a secret key from the operating system's random source: {0}")]
-    Randomness(String),
+    Randomness(getrandom::Error),
     /// A neighbour's public key gives a non-contributory shared secret (a low-order point).
     #[error("the public key of agent {neighbour} is not acceptable (low-order point)")]
     WeakKey {
@@ -68,7 +68,7 @@ impl KeyPair {
     /// A fresh key pair from the operating system's random source.
     pub fn generate() -> Result<KeyPair, PrivacyError> {
         let mut bytes = [0u8; KEY_LEN];
-        getrandom::fill(&mut bytes).map_err(|e| PrivacyError::Randomness(e.to_string()))?;
+        getrandom::fill(&mut bytes).map_err(PrivacyError::Randomness)?;
         let pair = KeyPair::from_secret_bytes(bytes);
         bytes.fill(0);
         Ok(pair)
