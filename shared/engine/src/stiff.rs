@@ -1686,19 +1686,32 @@ mod tests {
         );
     }
 
+    /// Integrates `CosineRelax` over `[0, 10]` from `x0`; returns the largest error against
+    /// the closed form over the observed points, and the statistics. Checks on the way that
+    /// the observer's last point is the end of the interval with the state handed back, and
+    /// that the final state matches the closed form at `t = 10` on its own.
     fn cosine_case(lambda: f64, x0: f64) -> (f64, StepStats) {
         let sys = CosineRelax { lambda };
+        let exact = |t: f64| t.cos() + (x0 - 1.0) * (-lambda * t).exp();
         let mut integ = StiffIntegrator::new(options(1e-10, 1e-12));
         let mut x = [x0];
         let mut worst = 0.0_f64;
+        let mut last = (f64::NAN, f64::NAN);
         let stats = integ
             .integrate(&sys, 0.0, 10.0, &mut x, &mut |t, x| {
-                let exact = t.cos() + (x0 - 1.0) * (-lambda * t).exp();
-                worst = worst.max((x[0] - exact).abs());
+                worst = worst.max((x[0] - exact(t)).abs());
+                last = (t, x[0]);
             })
             .unwrap();
-        assert_eq!(x[0].to_bits(), x[0].to_bits());
-        assert!((x[0] - 10f64.cos()).abs() <= worst.max(1e-300));
+        assert_eq!(last.0.to_bits(), 10f64.to_bits(), "the last point is t1");
+        assert_eq!(last.1.to_bits(), x[0].to_bits(), "the state handed back");
+        // By t = 10 the transient exp(-lambda t) is far below roundoff: x(10) = cos 10.
+        assert!(
+            (x[0] - 10f64.cos()).abs() < 1e-9,
+            "x(10) = {}, cos 10 = {}",
+            x[0],
+            10f64.cos()
+        );
         (worst, stats)
     }
 
