@@ -216,6 +216,25 @@ impl Schedule {
         (span / max_step).ceil().max(1.0)
     }
 
+    /// The step in `s` of the first tick [`Schedule::build`] makes, without building them: the
+    /// smallest step of the schedule, since every gain grows with `mu`. Zero when the gain is
+    /// so small that the natural clock does not move over that tick.
+    pub fn first_step(clock: &NaturalClock, t_end: f64, max_step: f64, spacing: Spacing) -> f64 {
+        let n = Self::tick_count(clock, t_end, max_step, spacing);
+        match spacing {
+            Spacing::UniformS => clock.s_of_t(t_end) / n,
+            Spacing::UniformT => {
+                let t0 = clock.horizon.t0;
+                let t1 = if n <= 1.0 {
+                    t_end
+                } else {
+                    t0 + (t_end - t0) / n
+                };
+                clock.s_of_t(t1)
+            }
+        }
+    }
+
     /// Build the schedule: `n = ceil(span / max_step)` equal steps (in `s` or in `t`), so the
     /// last tick ends exactly at `t_end`.
     pub fn build(clock: &NaturalClock, t_end: f64, max_step: f64, spacing: Spacing) -> Schedule {
@@ -286,6 +305,19 @@ impl Schedule {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn first_step_is_the_first_built_tick_step() {
+        for clock in clocks() {
+            for spacing in [Spacing::UniformS, Spacing::UniformT] {
+                let t_end = clock.horizon.t0 + clock.horizon.big_t * (1.0 - 1e-3);
+                let built = Schedule::build(&clock, t_end, 0.05, spacing);
+                let first = Schedule::first_step(&clock, t_end, 0.05, spacing);
+                assert_eq!(first, built.ticks[0].h, "{clock:?} {spacing:?}");
+                assert!(built.ticks.iter().all(|t| t.h >= first));
+            }
+        }
+    }
 
     fn clocks() -> Vec<NaturalClock> {
         let mut v = Vec::new();

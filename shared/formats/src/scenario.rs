@@ -475,10 +475,25 @@ impl Scenario {
         }
         let s = &self.spec.schedule;
         let ticks = Schedule::tick_count(&self.clock(), self.t_end(), s.max_step, s.spacing);
-        if ticks.is_finite() && ticks <= MAX_TICKS as f64 {
-            return Ok(());
+        if !(ticks.is_finite() && ticks <= MAX_TICKS as f64) {
+            return Err(self.too_many_ticks(ticks));
         }
-        Err(invalid(
+        let h = Schedule::first_step(&self.clock(), self.t_end(), s.max_step, s.spacing);
+        if h.is_nan() || h <= 0.0 {
+            return Err(invalid(
+                &self.file,
+                "gains.alpha",
+                format!(
+                    "the natural clock s(t) = int alpha(mu) dt does not advance over the first tick (step {h:e} in s): the gain is too small to move the generator; use a larger gain"
+                ),
+            ));
+        }
+        Ok(())
+    }
+
+    fn too_many_ticks(&self, ticks: f64) -> ScenarioError {
+        let s = &self.spec.schedule;
+        invalid(
             &self.file,
             "schedule.max_step",
             format!(
@@ -486,7 +501,7 @@ impl Scenario {
                 s.max_step,
                 self.t_end()
             ),
-        ))
+        )
     }
 
     /// Prescribed time and initial time.

@@ -554,6 +554,53 @@ fn check_private(p: &PrivateSpec, m: usize) {
     }
 }
 
+/// The checks of `accepted_public_scenarios_are_valid` on one generated public file (its
+/// `topology` line reads `TOPOLOGY`): parsed on its own, then loaded whole with the ring of
+/// six, it is either valid with a schedule that can be run, or refused naming its directory.
+fn check_public_text(text: &str) -> Result<(), TestCaseError> {
+    let file = Path::new("generated/scenario.toml");
+    if let Ok(spec) = scenario::parse_public(file, text) {
+        check_public(&spec);
+    }
+    // The whole load, with the ring of six, in a scratch directory.
+    let dir = TempDir::new("prop-public");
+    let topology = common::topology_file("ring6");
+    let text = text.replace("TOPOLOGY", topology.to_str().unwrap());
+    std::fs::write(dir.path().join("scenario.toml"), &text).unwrap();
+    match Scenario::load(dir.path(), &Overrides::default()) {
+        Ok(s) => {
+            check_public(&s.spec);
+            let ticks = dptco_engine::clock::Schedule::tick_count(
+                &s.clock(),
+                s.t_end(),
+                s.spec.schedule.max_step,
+                s.spec.schedule.spacing,
+            );
+            prop_assert!(
+                ticks.is_finite() && ticks <= MAX_TICKS as f64,
+                "{ticks} ticks"
+            );
+            prop_assert!(s.t_end() > s.spec.t0 && s.t_end() < s.spec.t0 + s.spec.big_t);
+            if ticks <= 20_000.0 {
+                let schedule = s.schedule();
+                prop_assert_eq!(schedule.len() as f64, ticks);
+                let last = schedule.ticks.last().unwrap();
+                prop_assert_eq!(last.t_next, s.t_end());
+                prop_assert!(schedule.ticks.iter().all(|k| k.t_next > k.t && k.h > 0.0));
+            }
+        }
+        Err(e) => {
+            let message = e.to_string();
+            prop_assert!(
+                message.contains(dir.path().to_str().unwrap()),
+                "{}",
+                message
+            );
+        }
+    }
+    Ok(())
+}
+
 /// The shipped quadratic ring scenario, loaded once per test.
 fn quadratic_ring6() -> Scenario {
     Scenario::load(&scenario_dir("quadratic-ring6"), &Overrides::default()).expect("shipped")
@@ -571,39 +618,7 @@ proptest! {
 
     #[test]
     fn accepted_public_scenarios_are_valid(text in public_text()) {
-        let file = Path::new("generated/scenario.toml");
-        if let Ok(spec) = scenario::parse_public(file, &text) {
-            check_public(&spec);
-        }
-        // The whole load, with the ring of six, in a scratch directory.
-        let dir = TempDir::new("prop-public");
-        let topology = common::topology_file("ring6");
-        let text = text.replace("TOPOLOGY", topology.to_str().unwrap());
-        std::fs::write(dir.path().join("scenario.toml"), &text).unwrap();
-        match Scenario::load(dir.path(), &Overrides::default()) {
-            Ok(s) => {
-                check_public(&s.spec);
-                let ticks = dptco_engine::clock::Schedule::tick_count(
-                    &s.clock(),
-                    s.t_end(),
-                    s.spec.schedule.max_step,
-                    s.spec.schedule.spacing,
-                );
-                prop_assert!(ticks.is_finite() && ticks <= MAX_TICKS as f64, "{ticks} ticks");
-                prop_assert!(s.t_end() > s.spec.t0 && s.t_end() < s.spec.t0 + s.spec.big_t);
-                if ticks <= 20_000.0 {
-                    let schedule = s.schedule();
-                    prop_assert_eq!(schedule.len() as f64, ticks);
-                    let last = schedule.ticks.last().unwrap();
-                    prop_assert_eq!(last.t_next, s.t_end());
-                    prop_assert!(schedule.ticks.iter().all(|k| k.t_next > k.t && k.h > 0.0));
-                }
-            }
-            Err(e) => {
-                let message = e.to_string();
-                prop_assert!(message.contains(dir.path().to_str().unwrap()), "{}", message);
-            }
-        }
+        check_public_text(&text)?;
     }
 
     #[test]
@@ -649,5 +664,30 @@ fn an_end_that_rounds_to_the_prescribed_time_is_refused() {
     assert!(
         message.contains("field `end.eps`") && message.contains("rounds to t0 + T"),
         "{message}"
+    );
+}
+
+/// Found by `accepted_public_scenarios_are_valid` (the shrunk case was saved in a stray
+/// `tmp_stats.proptest-regressions` that no test read): `alpha = 1e-300 mu^17.9` is so small
+/// at the start (`mu(t0) = 1/18`, `alpha` about `3e-323`) that the natural-clock steps `h` of
+/// the first ticks underflow to zero, and the scenario is accepted with a schedule whose
+/// ticks do not all advance `s` (`h > 0`): the generator would stand still. Such a gain is now
+/// refused, naming `gains.alpha`, as a clock that overflows is.
+#[test]
+fn a_vanishing_gain_is_refused() {
+    let text = "name = \"generated\"\ntopology = \"TOPOLOGY\"\ndimension = 1\nT = 18.0\nt0 = 0.0\n\n[gains]\nalpha = { family = \"power\", k = 1e-300, p = 17.9 }\n\n[schedule]\nscheme = \"euler\"\nmax_step = 0.1\nspacing = \"uniform-t\"\n\n[end]\neps = 1e-3\n";
+    if let Err(e) = check_public_text(text) {
+        panic!("{e}");
+    }
+    let dir = TempDir::new("vanishing-gain");
+    let topology = common::topology_file("ring6");
+    let text = text.replace("TOPOLOGY", topology.to_str().unwrap());
+    std::fs::write(dir.path().join("scenario.toml"), &text).unwrap();
+    let err = Scenario::load(dir.path(), &Overrides::default())
+        .unwrap_err()
+        .to_string();
+    assert!(
+        err.contains("gains.alpha") && err.contains("does not advance"),
+        "{err}"
     );
 }

@@ -56,7 +56,7 @@ fn run_recording_switch(dir: &TempDir, eps_end: f64) -> QssRun {
         "no loop starts quasi-steady"
     );
     let mut switched_at = vec![None; privates.len()];
-    let driven = drive(&scenario, &privates, |engines: &[AgentEngine]| {
+    let driven = drive(&scenario, &privates, |engines: &[&AgentEngine]| {
         for (i, e) in engines.iter().enumerate() {
             if e.is_quasi_steady() && switched_at[i].is_none() {
                 switched_at[i] = Some(e.last_row().t);
@@ -177,7 +177,7 @@ fn the_default_run_ends_quasi_steady() {
     let mut quasi_steady_after_first_tick = None;
     let driven = drive(&scenario, &privates, |engines| {
         quasi_steady_after_first_tick
-            .get_or_insert_with(|| engines.iter().any(AgentEngine::is_quasi_steady));
+            .get_or_insert_with(|| engines.iter().any(|e| e.is_quasi_steady()));
     });
     assert!(driven.failure.is_none(), "{:?}", driven.failure);
     assert_eq!(quasi_steady_after_first_tick, Some(false));
@@ -190,7 +190,7 @@ fn the_default_run_ends_quasi_steady() {
         );
     }
     // The engine-by-engine driver used above is the simulator.
-    let sim = simulate::run(&scenario, &privates, |_, _| {}).expect("simulation");
+    let sim = simulate::run(&scenario, &privates, None, |_, _| {}).expect("simulation");
     assert_eq!(sim.rows, driven.rows);
     assert_eq!(sim.peak_u, driven.peak_u());
 }

@@ -3,7 +3,7 @@
 
 #![allow(dead_code)]
 
-use dptco_engine::engine::{AgentEngine, Row, StageOutcome};
+use dptco_engine::engine::{AgentEngine, Row};
 use dptco_formats::output::{self, AgentOutcome, Failure, RunRecord, Summary};
 use dptco_formats::scenario::{Overrides, PrivateSpec, Scenario, PUBLIC_FILE};
 use dptco_formats::topology::Topology;
@@ -20,7 +20,7 @@ pub const TOPOLOGIES_6: [&str; 4] = ["ring6", "path6", "star6", "complete6"];
 
 /// The workspace root.
 pub fn root() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("..")
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../..")
 }
 
 /// A shipped scenario directory.
@@ -210,14 +210,8 @@ pub fn run_scenario(scenario: Scenario) -> Run {
     let privates = scenario
         .load_all_private()
         .unwrap_or_else(|e| panic!("private files: {e}"));
-    let sim = simulate::run(&scenario, &privates, |_, _| {})
-        .unwrap_or_else(|(id, e)| panic!("agent {id}: {e}"));
-    let failure = sim.failure.as_ref().map(|f| Failure {
-        agent: f.agent,
-        tick: f.k,
-        stage: f.stage,
-        message: f.message.clone(),
-    });
+    let sim =
+        simulate::run(&scenario, &privates, None, |_, _| {}).unwrap_or_else(|e| panic!("{e}"));
     let summary = summary_of(
         &scenario,
         &privates,
@@ -225,7 +219,7 @@ pub fn run_scenario(scenario: Scenario) -> Run {
         &sim.peak_u,
         sim.ticks,
         sim.rounds,
-        failure,
+        sim.failure.clone(),
     );
     Run {
         scenario,
@@ -261,49 +255,23 @@ impl Driven {
     }
 }
 
-/// Drive every agent's engine through the schedule with the simulator's exchange semantics,
-/// calling `after_tick(engines)` once all agents have completed a tick.
+/// Run a scenario in process (the simulator), calling `after_tick(engines)` once all agents
+/// have completed a tick, and keep the engines for inspection.
 pub fn drive(
     scenario: &Scenario,
     privates: &[PrivateSpec],
-    mut after_tick: impl FnMut(&[AgentEngine]),
+    after_tick: impl FnMut(&[&AgentEngine]),
 ) -> Driven {
-    let mut engines = simulate::build_engines(scenario, privates)
-        .unwrap_or_else(|(id, e)| panic!("agent {id}: {e}"));
-    let schedule = scenario.schedule();
-    let stages = scenario.spec.schedule.scheme.stages() as u32;
-    let mut rows: Vec<Vec<Row>> = engines.iter().map(|e| vec![e.last_row().clone()]).collect();
-    let (mut ticks, mut rounds, mut failure) = (0, 0, None);
-    'ticks: for k in 0..schedule.len() {
-        for stage in 0..stages {
-            let tick = simulate::tick_info(&schedule, k, stage);
-            let board: Vec<Vec<f64>> = engines.iter().map(|e| e.published().to_vec()).collect();
-            for (i, engine) in engines.iter_mut().enumerate() {
-                let inputs: Vec<&[f64]> = engine
-                    .neighbours()
-                    .iter()
-                    .map(|(j, _)| board[*j].as_slice())
-                    .collect();
-                match engine.stage(&tick, &inputs) {
-                    Ok(StageOutcome::Continue) => {}
-                    Ok(StageOutcome::TickComplete(row)) => rows[i].push(row),
-                    Err(e) => {
-                        failure = Some(format!("agent {}: {e}", engine.id()));
-                        break 'ticks;
-                    }
-                }
-            }
-            rounds += 1;
-        }
-        ticks += 1;
-        after_tick(&engines);
-    }
+    let (sim, engines) = simulate::run_observed(scenario, privates, None, |_, _| {}, after_tick)
+        .unwrap_or_else(|e| panic!("{e}"));
     Driven {
-        rows,
+        rows: sim.rows,
         engines,
-        failure,
-        ticks,
-        rounds,
+        failure: sim
+            .failure
+            .map(|f| format!("agent {}: {}", f.agent, f.message)),
+        ticks: sim.ticks,
+        rounds: sim.rounds,
     }
 }
 
