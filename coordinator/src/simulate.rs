@@ -2,8 +2,9 @@
 
 use crate::cli::SimulateArgs;
 use anyhow::{Context, Result};
-use dptco_formats::output::{self, AgentOutcome, Failure, RunRecord, TrajectoryWriter};
+use dptco_formats::output::{self, AgentOutcome, RunRecord, TrajectoryWriter};
 use dptco_formats::scenario::Scenario;
+use dptco_privacy::masks::KeyPair;
 use dptco_protocol::simulate;
 use std::time::Instant;
 
@@ -26,7 +27,14 @@ pub fn run(args: &SimulateArgs) -> Result<()> {
     let started = Instant::now();
     let mut writers: Vec<Option<TrajectoryWriter>> = (0..privates.len()).map(|_| None).collect();
     let mut io_error = None;
-    let sim = simulate::run(&scenario, &privates, |i, row| {
+    // Masked mode: every agent's key pair from the operating system's random source.
+    let keys = if scenario.spec.privacy.is_masked() {
+        let keys: Result<Vec<KeyPair>, _> = privates.iter().map(|_| KeyPair::generate()).collect();
+        Some(keys.context("cannot draw the masked mode's key pairs")?)
+    } else {
+        None
+    };
+    let sim = simulate::run(&scenario, &privates, keys, |i, row| {
         let id = privates[i].id;
         let result = match &mut writers[i] {
             Some(w) => w.write(row),
@@ -39,8 +47,7 @@ pub fn run(args: &SimulateArgs) -> Result<()> {
         if let Err(e) = result {
             io_error.get_or_insert(e);
         }
-    })
-    .map_err(|(id, e)| anyhow::anyhow!("agent {id}: {e}"))?;
+    })?;
     if let Some(e) = io_error {
         return Err(e).context("cannot write a trajectory file");
     }
@@ -53,12 +60,7 @@ pub fn run(args: &SimulateArgs) -> Result<()> {
         .enumerate()
         .map(|(i, p)| AgentOutcome::from_rows(p.id, &sim.rows[i], sim.peak_u[i]))
         .collect();
-    let failure = sim.failure.as_ref().map(|f| Failure {
-        agent: f.agent,
-        tick: f.k,
-        stage: f.stage,
-        message: f.message.clone(),
-    });
+    let failure = sim.failure.clone();
     let record = RunRecord::new(
         &scenario,
         "in-process",
@@ -86,7 +88,7 @@ pub fn run(args: &SimulateArgs) -> Result<()> {
         anyhow::bail!(
             "agent {} stopped the run at tick {}, stage {}: {}",
             f.agent,
-            f.k,
+            f.tick,
             f.stage,
             f.message
         );

@@ -258,10 +258,7 @@ impl AgentEngine {
         }
         let stages = self.generator.scheme().stages();
         if stage as usize >= stages {
-            return Err(EngineError::BadStage {
-                stage,
-                stages,
-            });
+            return Err(EngineError::BadStage { stage, stages });
         }
         self.started = true;
         let inputs: Vec<(&[f64], f64)> = neighbour_varpi

@@ -1,1 +1,375 @@
-//! The drive loops (being written).
+//! The round protocol's two loops, written once and generic over the transport:
+//! [`run_clock`] for the coordinator and [`AgentDriver`] for an agent.
+//!
+//! The coordinator process, the agent process and the in-process simulator all call this code,
+//! so the rounds they run, the values each agent reads and the floating-point operations each
+//! engine performs are the same by construction: a multi-process run is bit-identical to the
+//! simulator.
+//!
+//! A round `(k, stage)` is: the coordinator broadcasts it; every agent reads its neighbours'
+//! estimates tagged `(k, stage)` (published during the previous round), computes the stage,
+//! publishes its estimate tagged with the next round ([`Tag::next`]) and reports done; the
+//! coordinator waits for every report, with a deadline and dead-peer detection, before it
+//! sends the next round. At the last stage of a tick each agent also advances its plant and
+//! hands one trajectory row to its sink.
+
+use crate::tag::Tag;
+use crate::transport::{AgentPort, Command, CoordinatorPort, RoundError, KEY_LEN};
+use crate::wire::Done;
+use dptco_engine::clock::{Schedule, Tick};
+use dptco_engine::engine::{AgentEngine, EngineError, Row, StageOutcome};
+use dptco_formats::output::Failure;
+use dptco_privacy::masks::{self, KeyPair, PrivacyError};
+use std::time::{Duration, Instant};
+use thiserror::Error;
+
+/// What the coordinator's loop needs to know of a run: public data only.
+#[derive(Debug, Clone, Copy)]
+pub struct ClockPlan<'a> {
+    /// The ticks, uniform in the natural clock.
+    pub schedule: &'a Schedule,
+    /// Rounds per tick (the Runge-Kutta scheme's stages).
+    pub stages: u32,
+    /// How long every agent may take to connect and announce itself ready.
+    pub connect_timeout: Duration,
+    /// How long a round may take.
+    pub stage_timeout: Duration,
+    /// Agent ids by index, to name agents in messages.
+    pub agent_ids: &'a [u32],
+}
+
+impl ClockPlan<'_> {
+    /// The id of agent `index` (`u32::MAX` if the index is unknown).
+    pub fn id_of(&self, index: usize) -> u32 {
+        self.agent_ids.get(index).copied().unwrap_or(u32::MAX)
+    }
+
+    /// A message that names agents by their ids.
+    pub fn describe<E: std::fmt::Display>(&self, e: &RoundError<E>) -> String {
+        match e {
+            RoundError::Dead { agent } => {
+                format!("agent {} died (its process is gone)", self.id_of(*agent))
+            }
+            RoundError::Timeout { agents } => {
+                let ids: Vec<String> = agents.iter().map(|a| self.id_of(*a).to_string()).collect();
+                format!("agent {} missed the stage deadline", ids.join(", "))
+            }
+            RoundError::Reported { agent, status } => format!(
+                "agent {} reported {} (status {status})",
+                self.id_of(*agent),
+                Done::status_text(*status)
+            ),
+            RoundError::Transport(e) => format!("transport failure: {e}"),
+        }
+    }
+}
+
+/// How the coordinator's loop ended, when it got past the start-up.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ClockOutcome {
+    /// Completed ticks.
+    pub ticks: usize,
+    /// Completed rounds.
+    pub rounds: usize,
+    /// Wall time from the start-up barrier to the end of the last round, in seconds.
+    pub wall_seconds: f64,
+    /// Set when an agent stopped the run (it reported an error, died or missed a deadline).
+    pub failure: Option<Failure>,
+}
+
+/// Why the coordinator's loop could not run.
+#[derive(Debug, Error)]
+pub enum ClockError<E: std::error::Error + 'static> {
+    /// Not every agent connected and announced itself ready in time.
+    #[error("agents did not connect: {message}")]
+    NotReady {
+        /// What happened, naming agents by id.
+        message: String,
+    },
+    /// The transport failed outside a round wait.
+    #[error("transport failure: {0}")]
+    Transport(#[source] E),
+}
+
+/// The coordinator's loop: waits for every agent, drives every round of the schedule, then
+/// stops the run (or aborts it after a failure).
+///
+/// `on_tick(ticks_done, tick)` runs after each completed tick. `between(tag)` runs after round
+/// `tag` is broadcast and before its reports are awaited: nothing for a transport between
+/// processes; the in-process simulator steps its agents there.
+pub fn run_clock<P: CoordinatorPort>(
+    port: &mut P,
+    plan: &ClockPlan<'_>,
+    mut on_tick: impl FnMut(usize, &Tick),
+    mut between: impl FnMut(Tag),
+) -> Result<ClockOutcome, ClockError<P::Error>> {
+    if let Err(e) = port.wait_all_ready(Instant::now() + plan.connect_timeout) {
+        let _ = port.abort();
+        return Err(ClockError::NotReady {
+            message: plan.describe(&e),
+        });
+    }
+    tracing::info!("all agents connected");
+    let started = Instant::now();
+    let (mut ticks, mut rounds) = (0usize, 0usize);
+    let mut failure = None;
+    'run: for tick in &plan.schedule.ticks {
+        for stage in 0..plan.stages {
+            let tag = Tag::new(tick.k, stage);
+            port.broadcast(tick, stage).map_err(ClockError::Transport)?;
+            between(tag);
+            if let Err(e) = port.wait_round(tag, Instant::now() + plan.stage_timeout) {
+                let message = plan.describe(&e);
+                tracing::error!(
+                    tick = tick.k,
+                    stage,
+                    "{message}; stopping the run for everyone"
+                );
+                failure = Some(Failure {
+                    agent: e.agent().map(|a| plan.id_of(a)).unwrap_or(u32::MAX),
+                    tick: tick.k,
+                    stage,
+                    message,
+                });
+                break 'run;
+            }
+            rounds += 1;
+        }
+        ticks += 1;
+        on_tick(ticks, tick);
+    }
+    let wall_seconds = started.elapsed().as_secs_f64();
+    if failure.is_some() {
+        let _ = port.abort();
+    } else {
+        port.stop().map_err(ClockError::Transport)?;
+    }
+    Ok(ClockOutcome {
+        ticks,
+        rounds,
+        wall_seconds,
+        failure,
+    })
+}
+
+/// The masked privacy mode's material of one agent: its key pair (drawn by the caller) and
+/// what the mask depends on.
+pub struct Masking {
+    /// This agent's X25519 key pair.
+    pub keys: KeyPair,
+    /// The neighbours' ids, in the order of the run's neighbour list.
+    pub neighbour_ids: Vec<u32>,
+    /// Entries of a pairwise mask lie in `[-scale, scale]`.
+    pub scale: f64,
+}
+
+/// A failed trajectory sink, as the sink reports it.
+pub type SinkError = Box<dyn std::error::Error + Send + Sync + 'static>;
+
+/// Why an agent's loop stopped with an error.
+#[derive(Debug, Error)]
+pub enum AgentError<E: std::error::Error + 'static> {
+    /// The transport failed while the agent was doing `during`.
+    #[error("{during}: {source}")]
+    Transport {
+        /// What the agent was doing.
+        during: &'static str,
+        /// The transport's error.
+        source: E,
+    },
+    /// The engine failed; the agent reported it to the coordinator before stopping.
+    #[error("tick {} stage {}: {source}; last finite state at t = {last_t}", tag.k, tag.stage)]
+    Engine {
+        /// The round.
+        tag: Tag,
+        /// The engine's error.
+        source: EngineError,
+        /// Time of the agent's last finite state.
+        last_t: f64,
+    },
+    /// The masked mode's mask could not be made or applied.
+    #[error("cannot mask p_i(t0): {0}")]
+    Mask(String),
+    /// The trajectory sink failed.
+    #[error("cannot write the trajectory: {0}")]
+    Sink(#[source] SinkError),
+}
+
+impl<E: std::error::Error + 'static> AgentError<E> {
+    fn transport(during: &'static str) -> impl FnOnce(E) -> Self {
+        move |source| AgentError::Transport { during, source }
+    }
+}
+
+impl<E: std::error::Error + 'static> From<PrivacyError> for AgentError<E> {
+    fn from(e: PrivacyError) -> Self {
+        AgentError::Mask(e.to_string())
+    }
+}
+
+/// What one [`AgentDriver::step`] did.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Step {
+    /// A round was computed; more follow.
+    Round(Tag),
+    /// The coordinator ended the run after tick `k`.
+    Stopped {
+        /// Last tick of the run.
+        k: u64,
+    },
+}
+
+/// One agent's side of the protocol around its engine: start-up, then one round per clock
+/// command. Rows go to a sink (`on_row`): the initial state first (in the masked mode once the
+/// mask is applied, at the first tick), then one row per completed tick.
+pub struct AgentDriver {
+    engine: AgentEngine,
+    stages: u32,
+    tick_wait: Duration,
+    masking: Option<Masking>,
+    inputs: Vec<Vec<f64>>,
+    first_row_given: bool,
+}
+
+impl AgentDriver {
+    /// A driver for `engine` in a scheme of `stages` stages per tick, waiting at most
+    /// `tick_wait` for each clock command; `masking` in the masked privacy mode.
+    pub fn new(
+        engine: AgentEngine,
+        dim: usize,
+        stages: u32,
+        tick_wait: Duration,
+        masking: Option<Masking>,
+    ) -> Self {
+        let inputs = vec![vec![0.0; dim]; engine.neighbours().len()];
+        AgentDriver {
+            engine,
+            stages,
+            tick_wait,
+            masking,
+            inputs,
+            first_row_given: false,
+        }
+    }
+
+    /// The engine.
+    pub fn engine(&self) -> &AgentEngine {
+        &self.engine
+    }
+
+    /// The engine, once the driver is done with it.
+    pub fn into_engine(self) -> AgentEngine {
+        self.engine
+    }
+
+    /// Whether the masked mode is on.
+    pub fn is_masked(&self) -> bool {
+        self.masking.is_some()
+    }
+
+    /// Start-up on an opened port: the public key (masked mode), the initial estimate, ready.
+    /// In the plain mode the initial row goes to the sink here.
+    pub fn start<P: AgentPort>(
+        &mut self,
+        port: &mut P,
+        on_row: &mut dyn FnMut(&Row) -> Result<(), SinkError>,
+    ) -> Result<(), AgentError<P::Error>> {
+        if self.masking.is_none() {
+            self.give_first_row(on_row).map_err(AgentError::Sink)?;
+        }
+        if let Some(m) = &self.masking {
+            port.publish_key(&m.keys.public_key())
+                .map_err(AgentError::transport("publishing the public key"))?;
+        }
+        port.publish_estimate(Tag::START, self.engine.published())
+            .map_err(AgentError::transport("publishing the initial estimate"))?;
+        port.announce_ready()
+            .map_err(AgentError::transport("announcing ready"))
+    }
+
+    /// Waits for the clock's next command and carries it out.
+    pub fn step<P: AgentPort>(
+        &mut self,
+        port: &mut P,
+        on_row: &mut dyn FnMut(&Row) -> Result<(), SinkError>,
+    ) -> Result<Step, AgentError<P::Error>> {
+        let command = port
+            .wait_tick(Instant::now() + self.tick_wait)
+            .map_err(AgentError::transport("waiting for the clock"))?;
+        if let Some(m) = self.masking.take() {
+            if matches!(command, Command::Round { .. }) {
+                self.apply_mask(port, &m)?;
+            }
+        }
+        self.give_first_row(on_row).map_err(AgentError::Sink)?;
+        let (tick, stage) = match command {
+            Command::Stop { k } => return Ok(Step::Stopped { k }),
+            Command::Round { tick, stage } => (tick, stage),
+        };
+        let tag = Tag::new(tick.k, stage);
+        port.read_neighbours(tag, &mut self.inputs)
+            .map_err(AgentError::transport("reading the neighbours' estimates"))?;
+        let refs: Vec<&[f64]> = self.inputs.iter().map(Vec::as_slice).collect();
+        match self.engine.stage(&tick, stage, &refs) {
+            Ok(StageOutcome::Continue) => {}
+            Ok(StageOutcome::TickComplete(row)) => on_row(&row).map_err(AgentError::Sink)?,
+            Err(source) => {
+                port.report_done(tag, Done::status_of(&source))
+                    .map_err(AgentError::transport("reporting the failure"))?;
+                return Err(AgentError::Engine {
+                    tag,
+                    source,
+                    last_t: self.engine.last_row().t,
+                });
+            }
+        }
+        port.publish_estimate(tag.next(self.stages), self.engine.published())
+            .map_err(AgentError::transport("publishing the estimate"))?;
+        port.report_done(tag, Done::STATUS_OK)
+            .map_err(AgentError::transport("reporting to the coordinator"))?;
+        Ok(Step::Round(tag))
+    }
+
+    /// [`Self::start`], then [`Self::step`] until the coordinator stops the run; returns the
+    /// last tick.
+    pub fn run<P: AgentPort>(
+        &mut self,
+        port: &mut P,
+        on_row: &mut dyn FnMut(&Row) -> Result<(), SinkError>,
+    ) -> Result<u64, AgentError<P::Error>> {
+        self.start(port, on_row)?;
+        loop {
+            if let Step::Stopped { k } = self.step(port, on_row)? {
+                return Ok(k);
+            }
+        }
+    }
+
+    fn give_first_row(
+        &mut self,
+        on_row: &mut dyn FnMut(&Row) -> Result<(), SinkError>,
+    ) -> Result<(), SinkError> {
+        if !self.first_row_given {
+            on_row(self.engine.last_row())?;
+            self.first_row_given = true;
+        }
+        Ok(())
+    }
+
+    fn apply_mask<P: AgentPort>(
+        &mut self,
+        port: &mut P,
+        m: &Masking,
+    ) -> Result<(), AgentError<P::Error>> {
+        let theirs = port
+            .read_neighbour_keys()
+            .map_err(AgentError::transport("reading the neighbours' public keys"))?;
+        let neighbours: Vec<(u32, [u8; KEY_LEN])> =
+            m.neighbour_ids.iter().copied().zip(theirs).collect();
+        let dim = self.engine.last_row().p.len();
+        let mask = masks::agent_mask(&m.keys, self.engine.id(), &neighbours, dim, m.scale)?;
+        self.engine
+            .mask_initial_p(&mask)
+            .map_err(|e| AgentError::Mask(e.to_string()))
+    }
+}

@@ -104,7 +104,10 @@ mod tests {
         let mut buf = NeighbourBuffer::new(3, 4);
         let mut out = vec![];
         assert!(!buf.take_kept(t(0, 1), &mut out));
-        assert_eq!(buf.offer(t(0, 1), &[1.0, 2.0], t(0, 1), &mut out), Offered::Matched);
+        assert_eq!(
+            buf.offer(t(0, 1), &[1.0, 2.0], t(0, 1), &mut out),
+            Offered::Matched
+        );
         assert_eq!(out, vec![1.0, 2.0]);
         assert_eq!(buf.latest(), Some(t(0, 1)));
         assert_eq!(buf.neighbour(), 3);
@@ -114,13 +117,19 @@ mod tests {
     fn a_later_sample_waits_for_its_round_and_an_older_one_is_dropped() {
         let mut buf = NeighbourBuffer::new(0, 4);
         let mut out = vec![];
-        assert_eq!(buf.offer(t(0, 0), &[9.0], t(0, 1), &mut out), Offered::Dropped);
+        assert_eq!(
+            buf.offer(t(0, 0), &[9.0], t(0, 1), &mut out),
+            Offered::Dropped
+        );
         assert_eq!(buf.offer(t(0, 2), &[2.0], t(0, 1), &mut out), Offered::Kept);
         assert!(out.is_empty(), "nothing matched yet");
         assert!(!buf.take_kept(t(0, 1), &mut out), "(0, 2) is not (0, 1)");
         assert!(buf.take_kept(t(0, 2), &mut out));
         assert_eq!(out, vec![2.0]);
-        assert!(!buf.take_kept(t(0, 2), &mut out), "a kept sample is handed out once");
+        assert!(
+            !buf.take_kept(t(0, 2), &mut out),
+            "a kept sample is handed out once"
+        );
     }
 
     #[test]
@@ -130,7 +139,10 @@ mod tests {
         buf.offer(t(1, 0), &[1.0], t(0, 0), &mut out);
         buf.offer(t(1, 1), &[2.0], t(0, 0), &mut out);
         assert!(!buf.take_kept(t(1, 2), &mut out));
-        assert!(!buf.take_kept(t(1, 1), &mut out), "(1, 1) was dropped by the later request");
+        assert!(
+            !buf.take_kept(t(1, 1), &mut out),
+            "(1, 1) was dropped by the later request"
+        );
     }
 
     #[test]
@@ -138,9 +150,15 @@ mod tests {
         let mut buf = NeighbourBuffer::new(0, 2);
         let mut out = vec![];
         for stage in 1..=3 {
-            assert_eq!(buf.offer(t(0, stage), &[stage as f64], t(0, 0), &mut out), Offered::Kept);
+            assert_eq!(
+                buf.offer(t(0, stage), &[stage as f64], t(0, 0), &mut out),
+                Offered::Kept
+            );
         }
-        assert!(!buf.take_kept(t(0, 1), &mut out), "the oldest went when the third arrived");
+        assert!(
+            !buf.take_kept(t(0, 1), &mut out),
+            "the oldest went when the third arrived"
+        );
         assert!(buf.take_kept(t(0, 2), &mut out));
         assert_eq!(out, vec![2.0]);
         assert!(buf.take_kept(t(0, 3), &mut out));

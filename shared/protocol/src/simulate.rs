@@ -1,28 +1,25 @@
-//! The in-process simulator: every agent's [`AgentEngine`] in one process, driven round by
-//! round with exactly the exchange semantics of the multi-process runtime. In each round every
-//! agent reads its neighbours' values published in the previous round (a snapshot), computes
-//! its stage and publishes the next value.
+//! The in-process simulator: every agent's engine in one process, driven by the same loops as
+//! the multi-process runtime ([`crate::drive`]) over the in-process transport
+//! ([`crate::memory`]). In each round every agent reads its neighbours' values published in the
+//! previous round, computes its stage and publishes the next value; the coordinator's loop
+//! steps the agents in index order between broadcasting a round and collecting its reports.
 //!
-//! In the masked privacy mode the key exchange happens in this process: every agent gets a key
-//! pair from the operating system's random source, and its mask of `p_i(t0)` is derived with
-//! the same code as in an agent process ([`dptco_privacy::masks::agent_mask`]).
+//! In the masked privacy mode the caller hands in every agent's key pair: the randomness comes
+//! from outside ([`dptco_privacy::masks::KeyPair::generate`] draws fresh ones), and given keys
+//! make the masks reproducible.
 
-use dptco_engine::engine::{AgentEngine, EngineError, Row, StageOutcome};
-use dptco_formats::scenario::{PrivateSpec, Scenario};
-use dptco_privacy::masks::{self as privacy, KeyPair};
+use crate::drive::{self, AgentDriver, AgentError, ClockPlan, Masking, SinkError, Step};
+use crate::memory::{Memory, MemoryAgent, MemoryError};
+use crate::transport::{LinkOptions, RunConfig, Transport};
+use dptco_engine::engine::{AgentEngine, EngineError, Row};
+use dptco_formats::output::Failure;
+use dptco_formats::scenario::{PrivateSpec, Scenario, ScenarioError};
+use dptco_privacy::masks::KeyPair;
+use std::time::{Duration, Instant};
+use thiserror::Error;
 
-/// An agent that stopped the run.
-#[derive(Debug, Clone, PartialEq)]
-pub struct AgentFailure {
-    /// Agent id.
-    pub agent: u32,
-    /// Tick at which it failed.
-    pub k: u64,
-    /// Stage at which it failed.
-    pub stage: u32,
-    /// What happened.
-    pub message: String,
-}
+/// Run id of an in-process run (it names nothing outside this process).
+const RUN_ID: &str = "in-process";
 
 /// The outcome of a simulation.
 #[derive(Debug, Clone)]
@@ -35,124 +32,207 @@ pub struct Simulation {
     pub rounds: usize,
     /// Peak `|u|` per agent at the local integrators' accepted points.
     pub peak_u: Vec<f64>,
+    /// Wall time of the rounds, in seconds.
+    pub wall_seconds: f64,
     /// Set when an agent stopped the run; `rows` then end at the last finite state.
-    pub failure: Option<AgentFailure>,
+    pub failure: Option<Failure>,
+}
+
+/// Why a simulation could not run.
+#[derive(Debug, Error)]
+pub enum SimulateError {
+    /// A private file does not fit the scenario.
+    #[error(transparent)]
+    Scenario(#[from] ScenarioError),
+    /// An agent's engine could not be built.
+    #[error("agent {agent}: {source}")]
+    Engine {
+        /// Agent id.
+        agent: u32,
+        /// The engine's error.
+        source: EngineError,
+    },
+    /// The masked mode needs one key pair per agent.
+    #[error("the masked mode needs {expected} key pairs, got {got}")]
+    Keys {
+        /// Agents.
+        expected: usize,
+        /// Key pairs given.
+        got: usize,
+    },
+    /// An agent's start-up failed.
+    #[error("agent {agent}: {source}")]
+    Agent {
+        /// Agent id.
+        agent: u32,
+        /// What failed.
+        source: AgentError<MemoryError>,
+    },
+    /// The in-process transport failed outside a round (a protocol bug).
+    #[error("in-process transport: {0}")]
+    Transport(String),
 }
 
 /// Build every agent's engine (index order).
 pub fn build_engines(
     scenario: &Scenario,
     privates: &[PrivateSpec],
-) -> Result<Vec<AgentEngine>, (u32, EngineError)> {
+) -> Result<Vec<AgentEngine>, SimulateError> {
     privates
         .iter()
         .map(|p| {
-            let params = scenario
-                .agent_params(p)
-                .map_err(|e| (p.id, EngineError::Mask(e.to_string())))?;
-            AgentEngine::new(params).map_err(|e| (p.id, e))
+            AgentEngine::new(scenario.agent_params(p)?).map_err(|source| SimulateError::Engine {
+                agent: p.id,
+                source,
+            })
         })
         .collect()
 }
 
-/// Run the whole schedule in this process. `on_row(index, row)` sees every row as it is made.
-/// In the masked mode every agent draws a fresh key pair.
+/// Run the whole schedule in this process. `keys` holds every agent's key pair (index
+/// order) in the masked mode and is ignored in the plain mode. `on_row(index, row)` sees every
+/// row as it is made.
 pub fn run(
     scenario: &Scenario,
     privates: &[PrivateSpec],
+    keys: Option<Vec<KeyPair>>,
     on_row: impl FnMut(usize, &Row),
-) -> Result<Simulation, (u32, EngineError)> {
-    let keys = if scenario.spec.privacy.is_masked() {
-        let mut keys = Vec::with_capacity(privates.len());
-        for p in privates {
-            keys.push(KeyPair::generate().map_err(|e| (p.id, EngineError::Mask(e.to_string())))?);
-        }
-        Some(keys)
-    } else {
-        None
-    };
-    run_with_keys(scenario, privates, keys.as_deref(), on_row)
+) -> Result<Simulation, SimulateError> {
+    run_observed(scenario, privates, keys, on_row, |_| {}).map(|(sim, _)| sim)
 }
 
-/// Every agent's mask of `p_i(t0)` in the masked mode, from the agents' key pairs (index order).
-pub fn masks(scenario: &Scenario, keys: &[KeyPair]) -> Result<Vec<Vec<f64>>, (u32, EngineError)> {
-    let topo = &scenario.topology;
-    let ids = topo.agents();
-    let neighbours: Vec<Vec<usize>> = (0..topo.n())
-        .map(|i| topo.neighbours(i).iter().map(|(j, _)| *j).collect())
-        .collect();
-    privacy::network_masks(
-        ids,
-        &neighbours,
-        keys,
-        scenario.spec.dimension,
-        scenario.spec.privacy.mask_scale,
-    )
-    .map_err(|e| (u32::MAX, EngineError::Mask(e.to_string())))
-}
-
-/// [`run`] with given key pairs (index order) for the masked mode, so that the masks are
-/// reproducible; `None` in the plain mode.
-pub fn run_with_keys(
+/// [`run`], also calling `after_tick(engines)` once every agent has completed a tick, and
+/// returning the engines as they are at the end.
+pub fn run_observed(
     scenario: &Scenario,
     privates: &[PrivateSpec],
-    keys: Option<&[KeyPair]>,
+    keys: Option<Vec<KeyPair>>,
     mut on_row: impl FnMut(usize, &Row),
-) -> Result<Simulation, (u32, EngineError)> {
-    let mut engines = build_engines(scenario, privates)?;
-    if let Some(keys) = keys {
-        for (engine, mask) in engines.iter_mut().zip(masks(scenario, keys)?) {
-            let id = engine.id();
-            engine.mask_initial_p(&mask).map_err(|e| (id, e))?;
+    mut after_tick: impl FnMut(&[&AgentEngine]),
+) -> Result<(Simulation, Vec<AgentEngine>), SimulateError> {
+    let engines = build_engines(scenario, privates)?;
+    let topo = &scenario.topology;
+    let n = engines.len();
+    let masked = scenario.spec.privacy.is_masked();
+    let cfg = RunConfig::from_topology(RUN_ID, topo, scenario.spec.dimension);
+    let mut keys = match (masked, keys) {
+        (false, _) => Vec::new(),
+        (true, Some(keys)) if keys.len() == n => keys,
+        (true, keys) => {
+            return Err(SimulateError::Keys {
+                expected: n,
+                got: keys.map_or(0, |k| k.len()),
+            })
         }
-    }
-    let schedule = scenario.schedule();
+    };
+    keys.reverse();
     let stages = scenario.spec.schedule.scheme.stages() as u32;
-    let mut rows: Vec<Vec<Row>> = engines.iter().map(|e| vec![e.last_row().clone()]).collect();
-    for (i, r) in rows.iter().enumerate() {
-        on_row(i, &r[0]);
-    }
-    let (mut ticks, mut rounds) = (0, 0);
-    let mut failure = None;
-    'outer: for k in 0..schedule.len() {
-        for stage in 0..stages {
-            let tick = schedule.ticks[k];
-            let board: Vec<Vec<f64>> = engines.iter().map(|e| e.published().to_vec()).collect();
-            for (i, engine) in engines.iter_mut().enumerate() {
-                let inputs: Vec<&[f64]> = engine
-                    .neighbours()
+    let mut drivers: Vec<AgentDriver> = engines
+        .into_iter()
+        .map(|engine| {
+            let masking = keys.pop().map(|keys| Masking {
+                keys,
+                neighbour_ids: cfg.neighbours[engine.index()]
                     .iter()
-                    .map(|(j, _)| board[*j].as_slice())
-                    .collect();
-                match engine.stage(&tick, stage, &inputs) {
-                    Ok(StageOutcome::Continue) => {}
-                    Ok(StageOutcome::TickComplete(row)) => {
-                        on_row(i, &row);
-                        rows[i].push(row);
-                    }
-                    Err(e) => {
-                        failure = Some(AgentFailure {
-                            agent: engine.id(),
-                            k: tick.k,
-                            stage,
-                            message: e.to_string(),
-                        });
-                        break 'outer;
-                    }
+                    .map(|&j| topo.id_of(j).unwrap_or(u32::MAX))
+                    .collect(),
+                scale: scenario.spec.privacy.mask_scale,
+            });
+            AgentDriver::new(engine, cfg.dim, stages, Duration::ZERO, masking)
+        })
+        .collect();
+
+    let transport = Memory::new();
+    let options = LinkOptions {
+        key_exchange: masked,
+    };
+    let transport_error = |e: MemoryError| SimulateError::Transport(e.to_string());
+    let mut clock = transport
+        .create_coordinator(&cfg, &options)
+        .map_err(transport_error)?;
+    let mut ports: Vec<MemoryAgent> = (0..n)
+        .map(|i| transport.open_agent(&cfg, i, Instant::now(), &options))
+        .collect::<Result<_, _>>()
+        .map_err(transport_error)?;
+    let mut rows: Vec<Vec<Row>> = vec![Vec::new(); n];
+    let mut sink = |i: usize, rows: &mut Vec<Vec<Row>>, row: &Row| -> Result<(), SinkError> {
+        on_row(i, row);
+        rows[i].push(row.clone());
+        Ok(())
+    };
+    for (i, (driver, port)) in drivers.iter_mut().zip(&mut ports).enumerate() {
+        let agent = driver.engine().id();
+        driver
+            .start(port, &mut |row| sink(i, &mut rows, row))
+            .map_err(|source| SimulateError::Agent { agent, source })?;
+    }
+
+    let plan = ClockPlan {
+        schedule: &scenario.schedule(),
+        stages,
+        connect_timeout: Duration::ZERO,
+        stage_timeout: Duration::ZERO,
+        agent_ids: topo.agents(),
+    };
+    // The agent's own account of a failure says more than the report the clock received.
+    let mut agent_failure: Option<Failure> = None;
+    let outcome = drive::run_clock(
+        &mut clock,
+        &plan,
+        |_, _| {},
+        |tag| {
+            if agent_failure.is_some() {
+                return;
+            }
+            for (i, (driver, port)) in drivers.iter_mut().zip(&mut ports).enumerate() {
+                if let Err(e) = driver.step(port, &mut |row| sink(i, &mut rows, row)) {
+                    agent_failure = Some(Failure {
+                        agent: driver.engine().id(),
+                        tick: tag.k,
+                        stage: tag.stage,
+                        message: match e {
+                            AgentError::Engine { source, .. } => source.to_string(),
+                            other => other.to_string(),
+                        },
+                    });
+                    return;
                 }
             }
-            rounds += 1;
+            if tag.ends_tick(stages) {
+                let engines: Vec<&AgentEngine> = drivers.iter().map(AgentDriver::engine).collect();
+                after_tick(&engines);
+            }
+        },
+    )
+    .map_err(|e| SimulateError::Transport(e.to_string()))?;
+    if outcome.failure.is_none() {
+        // Every agent takes the stop, as an agent process does (a masked run of no tick gives
+        // its initial row there).
+        for (i, (driver, port)) in drivers.iter_mut().zip(&mut ports).enumerate() {
+            let agent = driver.engine().id();
+            match driver.step(port, &mut |row| sink(i, &mut rows, row)) {
+                Ok(Step::Stopped { .. }) => {}
+                Ok(Step::Round(tag)) => {
+                    return Err(SimulateError::Transport(format!(
+                        "agent {agent} got round {tag} after the stop"
+                    )))
+                }
+                Err(source) => return Err(SimulateError::Agent { agent, source }),
+            }
         }
-        ticks += 1;
     }
-    let peak_u = engines.iter().map(|e| e.peak_u()).collect();
-    Ok(Simulation {
+    let sim = Simulation {
         rows,
-        ticks,
-        rounds,
-        peak_u,
-        failure,
-    })
+        ticks: outcome.ticks,
+        rounds: outcome.rounds,
+        peak_u: drivers.iter().map(|d| d.engine().peak_u()).collect(),
+        wall_seconds: outcome.wall_seconds,
+        failure: outcome.failure.map(|f| agent_failure.unwrap_or(f)),
+    };
+    Ok((
+        sim,
+        drivers.into_iter().map(AgentDriver::into_engine).collect(),
+    ))
 }
 
 #[cfg(test)]
@@ -174,12 +254,12 @@ mod tests {
     }
 
     fn scratch_scenario(name: &str) -> PathBuf {
-        let root = Path::new(env!("CARGO_MANIFEST_DIR")).parent().unwrap();
+        let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("../..");
         let dir = std::env::temp_dir().join(format!("dptco-sim-{name}-{}", std::process::id()));
         let _ = std::fs::remove_dir_all(&dir);
         copy_dir(&root.join("scenarios/quadratic-ring6"), &dir);
         let text = std::fs::read_to_string(dir.join("scenario.toml")).unwrap();
-        let topo = root.join("topologies/ring6.toml");
+        let topo = root.join("topologies/ring6.toml").canonicalize().unwrap();
         std::fs::write(
             dir.join("scenario.toml"),
             text.replace("../../topologies/ring6.toml", topo.to_str().unwrap()),
@@ -198,7 +278,7 @@ mod tests {
         std::fs::write(dir.join("private/agent-3.toml"), agent3).unwrap();
         let scenario = Scenario::load(&dir, &Overrides::default()).unwrap();
         let privates = scenario.load_all_private().unwrap();
-        let sim = run(&scenario, &privates, |_, _| {}).unwrap();
+        let sim = run(&scenario, &privates, None, |_, _| {}).unwrap();
         let failure = sim.failure.expect("the run must stop");
         assert_eq!(failure.agent, 3);
         assert!(
@@ -211,8 +291,36 @@ mod tests {
             assert!(rows
                 .iter()
                 .all(|r| r.varpi.iter().chain(&r.y).all(|x| x.is_finite())));
-            assert!(rows.last().unwrap().t <= scenario.schedule().ticks[failure.k as usize].t_next);
+            assert!(
+                rows.last().unwrap().t <= scenario.schedule().ticks[failure.tick as usize].t_next
+            );
         }
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    /// The masked mode refuses to run without a key pair for every agent.
+    #[test]
+    fn the_masked_mode_needs_every_key() {
+        let dir = scratch_scenario("keys");
+        let text = std::fs::read_to_string(dir.join("scenario.toml")).unwrap();
+        std::fs::write(
+            dir.join("scenario.toml"),
+            format!("{text}\n[privacy]\nmode = \"masked\"\n"),
+        )
+        .unwrap();
+        let scenario = Scenario::load(&dir, &Overrides::default()).unwrap();
+        let privates = scenario.load_all_private().unwrap();
+        let err = run(&scenario, &privates, None, |_, _| {}).unwrap_err();
+        assert!(
+            matches!(
+                err,
+                SimulateError::Keys {
+                    expected: 6,
+                    got: 0
+                }
+            ),
+            "{err}"
+        );
         std::fs::remove_dir_all(&dir).unwrap();
     }
 }

@@ -64,10 +64,20 @@ mod tests {
             tag = tag.next(4);
             seen.push(tag);
         }
-        let expected: Vec<Tag> = [(0, 0), (0, 1), (0, 2), (0, 3), (1, 0), (1, 1), (1, 2), (1, 3), (2, 0)]
-            .into_iter()
-            .map(Tag::from)
-            .collect();
+        let expected: Vec<Tag> = [
+            (0, 0),
+            (0, 1),
+            (0, 2),
+            (0, 3),
+            (1, 0),
+            (1, 1),
+            (1, 2),
+            (1, 3),
+            (2, 0),
+        ]
+        .into_iter()
+        .map(Tag::from)
+        .collect();
         assert_eq!(seen, expected);
         assert!(seen.windows(2).all(|w| w[0] < w[1]), "tags must increase");
     }

@@ -313,9 +313,15 @@ mod tests {
             what: "x",
         };
         assert_eq!(Done::status_of(&non_finite), Done::STATUS_NON_FINITE);
-        assert_eq!(Done::status_text(Done::STATUS_NON_FINITE), "a non-finite state");
         assert_eq!(
-            Done::status_of(&EngineError::BadStage { stage: 9, stages: 4 }),
+            Done::status_text(Done::STATUS_NON_FINITE),
+            "a non-finite state"
+        );
+        assert_eq!(
+            Done::status_of(&EngineError::BadStage {
+                stage: 9,
+                stages: 4
+            }),
             Done::STATUS_ERROR
         );
         assert_ne!(Done::STATUS_OK, Done::STATUS_TRACKING);
@@ -324,7 +330,10 @@ mod tests {
     #[test]
     fn type_names_are_stable() {
         unsafe {
-            assert_eq!(<WireTick as ZeroCopySend>::type_name(), "dptco.wire.Tick.v1");
+            assert_eq!(
+                <WireTick as ZeroCopySend>::type_name(),
+                "dptco.wire.Tick.v1"
+            );
             assert_eq!(
                 <EstimateHeader as ZeroCopySend>::type_name(),
                 "dptco.wire.EstimateHeader.v1"
