@@ -86,6 +86,13 @@ pub struct LaunchArgs {
     /// Kernel scheduling policy of the coordinator and agent processes (see BENCHMARKS.md).
     #[arg(long, value_enum, default_value_t = Scheduling::default())]
     pub scheduling: Scheduling,
+    /// Read no private file: skip the pre-flight check of every private file and the after-run
+    /// analysis, for a deployment in which no single machine holds them all. Each agent still
+    /// validates its own file (and exits with code 2 on bad input); `summary.json` then holds
+    /// the coordinator's public record, which `coordinator summarize` completes where every
+    /// private file is available.
+    #[arg(long)]
+    pub no_preflight: bool,
 }
 
 /// `coordinator recording`.

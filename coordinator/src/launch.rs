@@ -33,8 +33,13 @@ type Exit = (String, std::io::Result<ExitStatus>);
 /// Launch a run and report its results.
 pub fn run(args: &LaunchArgs, log_format: LogFormat) -> Result<()> {
     let scenario = Scenario::load(&args.scenario.scenario, &args.scenario.overrides())?;
-    // Pre-flight: every private file must be valid before any process starts.
-    scenario.load_all_private()?;
+    // Pre-flight: every private file must be valid before any process starts, unless this
+    // machine is not to read them (then each agent checks its own).
+    if args.no_preflight {
+        tracing::info!("--no-preflight: no private file is read here; each agent checks its own");
+    } else {
+        scenario.load_all_private()?;
+    }
     let run_id = args.run.clone().unwrap_or_else(default_run_id);
     validate_run_id(&run_id)?;
     // The processes of the run inherit this process's open-file limit.
@@ -66,14 +71,14 @@ pub fn run(args: &LaunchArgs, log_format: LogFormat) -> Result<()> {
             Ok(true) => tracing::info!("trimmed the unfinished end of {}", path.display()),
             Ok(false) => {}
             Err(e) if e.kind() == std::io::ErrorKind::NotFound => {}
-            Err(e) => tracing::warn!("cannot check {}: {e}", path.display()),
+            Err(e) => tracing::warn!("cannot check a trajectory: {e}"),
         }
     }
     if let Err(e) = supervised {
         // Complete the summary as far as the trajectories go: it records the failing agent,
         // the tick, and every agent's last finite state.
         let record = RunRecord::read(&args.out.join("summary.json")).ok();
-        if record.is_some() {
+        if record.is_some() && !args.no_preflight {
             if let Err(why) = analysis::complete_summary(&scenario, &args.out) {
                 tracing::warn!("could not complete the summary of the failed run: {why:#}");
             }
@@ -82,6 +87,15 @@ pub fn run(args: &LaunchArgs, log_format: LogFormat) -> Result<()> {
             bail!("{e:#}; the coordinator reports: {}", f.message);
         }
         return Err(e);
+    }
+    if args.no_preflight {
+        if !args.quiet {
+            println!(
+                "summary.json holds the coordinator's public record; complete it with `coordinator summarize` where every private file is available"
+            );
+            println!("outputs: {}", args.out.display());
+        }
+        return Ok(());
     }
     let summary = analysis::complete_summary(&scenario, &args.out)?;
     if !args.quiet {

@@ -18,13 +18,8 @@ fn to_record(sample: &ObservedSample) -> WireRecord {
     match &sample.message {
         WireMessage::Tick(t) => WireRecord::Tick {
             kind: t.kind,
-            k: t.k,
             stage: t.stage,
-            t: t.t,
-            t_next: t.t_next,
-            s: t.s,
-            h: t.h,
-            mu: t.mu,
+            tick: t.tick(),
         },
         WireMessage::Done(d) => WireRecord::Done {
             kind: d.kind,

@@ -4,7 +4,7 @@
 //! output directory, no shared memory of the run, no iceoryx2 files, no forwarded child log).
 //!
 //! The library-level messages are unit-tested in `shared` (`topology` tests,
-//! `shared/tests/scenario_validation.rs`); these tests check what a user of the binary sees.
+//! `shared/protocol/tests/scenario_validation.rs`); these tests check what a user of the binary sees.
 
 use dptco_tests::*;
 use std::os::unix::process::CommandExt;

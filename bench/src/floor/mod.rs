@@ -34,6 +34,7 @@ pub mod uds;
 use anyhow::{bail, Context, Result};
 use clap::ValueEnum;
 use dptco_iox::placement::{self, Placement, Scheduling};
+use dptco_protocol::transport::RunConfig;
 use serde::{Deserialize, Serialize};
 use std::ffi::OsString;
 use std::path::{Path, PathBuf};
@@ -129,9 +130,7 @@ impl Plan {
     /// A plan for the graph in `topology`.
     pub fn new(run: String, topology: &Path, dim: usize, rounds: u64) -> Result<Plan> {
         let topo = dptco_formats::topology::load(topology)?;
-        let neighbours = (0..topo.n())
-            .map(|i| topo.neighbours(i).iter().map(|(j, _)| *j).collect())
-            .collect();
+        let neighbours = RunConfig::from_topology(&run, &topo, dim).neighbours;
         Ok(Plan {
             run,
             topology: topology.to_path_buf(),

@@ -131,9 +131,8 @@ impl GainFn {
         }
     }
 
-    /// Check the parameters: finite, and positive where the family needs it. Returns a
-    /// description of the problem.
-    pub fn check_parameters(&self) -> Result<(), String> {
+    /// Check the parameters: finite, and positive where the family needs it.
+    pub fn check_parameters(&self) -> Result<(), GainError> {
         let ok = match *self {
             GainFn::Linear { k } => k > 0.0 && k.is_finite(),
             GainFn::Power { k, p } => k > 0.0 && p > 0.0 && k.is_finite() && p.is_finite(),
@@ -145,10 +144,7 @@ impl GainFn {
         if ok {
             Ok(())
         } else {
-            Err(format!(
-                "gain function {} needs finite positive parameters",
-                self.describe()
-            ))
+            Err(GainError::Parameters(self.describe()))
         }
     }
 
@@ -167,6 +163,14 @@ impl GainFn {
             }
         }
     }
+}
+
+/// A gain function that cannot be used.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum GainError {
+    /// A parameter is not finite, or not positive where the family needs it.
+    #[error("gain function {0} needs finite positive parameters")]
+    Parameters(String),
 }
 
 #[cfg(test)]

@@ -10,6 +10,7 @@
 //! in the masked privacy mode, public keys), nothing else: observers of a run's traffic read
 //! these files ([`dptco_privacy::attack`]).
 
+use dptco_engine::clock::Tick;
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 use std::fs::File;
@@ -18,7 +19,7 @@ use std::path::Path;
 use thiserror::Error;
 
 /// Format version written in every header.
-pub const VERSION: u32 = 1;
+pub const VERSION: u32 = 2;
 
 /// File name of a run's recording inside its output directory.
 pub const FILE_NAME: &str = "recording.postcard";
@@ -43,20 +44,10 @@ pub enum WireRecord {
     Tick {
         /// Raw tick kind.
         kind: u32,
-        /// Tick number.
-        k: u64,
-        /// Stage.
+        /// Stage of the round.
         stage: u32,
-        /// Tick start.
-        t: f64,
-        /// Tick end.
-        t_next: f64,
-        /// Natural clock at `t`.
-        s: f64,
-        /// Step in `s`.
-        h: f64,
-        /// `mu(t)`.
-        mu: f64,
+        /// The tick (all zero but `k` for a control tick).
+        tick: Tick,
     },
     /// A done report (`dptco/<run>/done`).
     Done {
@@ -347,13 +338,15 @@ mod tests {
             },
             WireRecord::Tick {
                 kind: 0,
-                k: 0,
                 stage: 0,
-                t: 0.0,
-                t_next: 0.1,
-                s: 0.0,
-                h: 0.1,
-                mu: 1.0,
+                tick: Tick {
+                    k: 0,
+                    t: 0.0,
+                    t_next: 0.1,
+                    s: 0.0,
+                    h: 0.1,
+                    mu: 1.0,
+                },
             },
             WireRecord::Done {
                 kind: 0,

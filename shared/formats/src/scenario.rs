@@ -479,12 +479,13 @@ impl Scenario {
             return Err(self.too_many_ticks(ticks));
         }
         let h = Schedule::first_step(&self.clock(), self.t_end(), s.max_step, s.spacing);
-        if h.is_nan() || h <= 0.0 {
+        // Below the normal range the steps of later ticks can round to zero as well.
+        if h.is_nan() || h < f64::MIN_POSITIVE {
             return Err(invalid(
                 &self.file,
                 "gains.alpha",
                 format!(
-                    "the natural clock s(t) = int alpha(mu) dt does not advance over the first tick (step {h:e} in s): the gain is too small to move the generator; use a larger gain"
+                    "the natural clock s(t) = int alpha(mu) dt does not advance over the first tick (step {h:e} in s, below the normal f64 range): the gain is too small to move the generator; use a larger gain"
                 ),
             ));
         }
@@ -727,7 +728,7 @@ fn validate_public(file: &Path, s: &PublicSpec) -> Result<(), ScenarioError> {
     }
     if let Some(g) = s.gains.alpha_s {
         g.check_parameters()
-            .map_err(|p| invalid(file, "gains.alpha_s", p))?;
+            .map_err(|p| invalid(file, "gains.alpha_s", p.to_string()))?;
     }
     if !(s.tracking.rtol > 0.0
         && s.tracking.rtol < 1.0

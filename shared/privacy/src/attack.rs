@@ -231,7 +231,7 @@ fn steps(rec: &Recording) -> BTreeMap<u64, f64> {
     rec.records
         .iter()
         .filter_map(|r| match r {
-            WireRecord::Tick { kind: 0, k, h, .. } => Some((*k, *h)),
+            WireRecord::Tick { kind: 0, tick, .. } => Some((tick.k, tick.h)),
             _ => None,
         })
         .collect()
@@ -596,13 +596,13 @@ mod tests {
             for st in 0..scheme.stages() {
                 records.push(WireRecord::Tick {
                     kind: 0,
-                    k,
                     stage: st as u32,
-                    t: 0.0,
-                    t_next: 0.0,
-                    s: 0.0,
-                    h,
-                    mu: 1.0,
+                    tick: dptco_engine::clock::Tick {
+                        k,
+                        h,
+                        mu: 1.0,
+                        ..Default::default()
+                    },
                 });
                 let board: Vec<Vec<f64>> = gens.iter().map(|g| g.stage_varpi().to_vec()).collect();
                 for (i, g) in gens.iter_mut().enumerate() {
