@@ -179,15 +179,7 @@ fn example2() -> &'static Example2 {
                 });
             }
         });
-        let summary = summary_of(
-            &scenario,
-            &privates,
-            &driven.rows,
-            &driven.peak_u(),
-            driven.ticks,
-            driven.rounds,
-            None,
-        );
+        let summary = driven.summary(&scenario, &privates);
         Example2 {
             summary,
             failure: driven.failure,

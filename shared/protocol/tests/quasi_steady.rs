@@ -64,15 +64,7 @@ fn run_recording_switch(dir: &TempDir, eps_end: f64) -> QssRun {
         }
     });
     assert!(driven.failure.is_none(), "{:?}", driven.failure);
-    let summary = summary_of(
-        &scenario,
-        &privates,
-        &driven.rows,
-        &driven.peak_u(),
-        driven.ticks,
-        driven.rounds,
-        None,
-    );
+    let summary = driven.summary(&scenario, &privates);
     QssRun {
         switched_at,
         errors: summary.per_agent.iter().map(|a| a.output_error).collect(),

@@ -253,6 +253,19 @@ impl Driven {
     pub fn peak_u(&self) -> Vec<f64> {
         self.engines.iter().map(AgentEngine::peak_u).collect()
     }
+
+    /// The run's summary (without a failure record).
+    pub fn summary(&self, scenario: &Scenario, privates: &[PrivateSpec]) -> Summary {
+        summary_of(
+            scenario,
+            privates,
+            &self.rows,
+            &self.peak_u(),
+            self.ticks,
+            self.rounds,
+            None,
+        )
+    }
 }
 
 /// Run a scenario in process (the simulator), calling `after_tick(engines)` once all agents
