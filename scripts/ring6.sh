@@ -5,7 +5,8 @@
 #
 # Usage: scripts/ring6.sh [--topology FILE] [--scenario DIR] [--out DIR] [--run ID]
 # Swapping the topology or the scenario needs no rebuild. After the run, the figures (PNG,
-# SVG) and report.md are written to DIR/report/.
+# SVG) and report.md are written to DIR/report/. The results of an earlier run in DIR are
+# replaced (launch --force), and the launcher's warning line says which files it replaced.
 set -euo pipefail
 root="$(cd "$(dirname "$0")/.." && pwd)"
 scenario="$root/scenarios/paper-example1"
@@ -18,7 +19,7 @@ while [ $# -gt 0 ]; do
     --scenario) scenario="$2"; shift 2 ;;
     --out) out="$2"; shift 2 ;;
     --run) extra+=(--run "$2"); shift 2 ;;
-    -h|--help) sed -n '2,9p' "$0"; exit 0 ;;
+    -h|--help) sed -n '2,11p' "$0"; exit 0 ;;
     *) echo "ring6.sh: unknown argument '$1' (see --help)" >&2; exit 2 ;;
   esac
 done
@@ -27,5 +28,5 @@ if [ "${DPTCO_NO_BUILD:-0}" != 1 ]; then
   cargo build --release --quiet --bins --manifest-path "$root/Cargo.toml"
 fi
 coordinator="$root/target/release/coordinator"
-"$coordinator" launch --scenario "$scenario" --out "$out" "${extra[@]}"
+"$coordinator" launch --force --scenario "$scenario" --out "$out" "${extra[@]}"
 "$coordinator" report --quiet --scenario "$scenario" "${topology[@]}" "$out"

@@ -4,12 +4,13 @@
 //! the run over iceoryx2 (`dptco_iox`) and runs the protocol's agent loop
 //! (`dptco_protocol::drive::AgentDriver`): one stage per clock round, its `varpi` published to
 //! its neighbours, one row of its own `agent-<id>.csv` per tick. Exit codes: 0 on `Stop`, 1 on
-//! a runtime failure, 2 on bad input.
+//! a runtime failure, 2 on bad input (a refused output directory or trajectory file included).
 
 use anyhow::{Context, Result};
 use clap::Parser;
 use dptco_cli::{LogFormat, ScenarioArgs};
 use dptco_engine::engine::AgentEngine;
+use dptco_formats::outdir::{Holder, OutDir};
 use dptco_formats::output::TrajectoryWriter;
 use dptco_formats::scenario::Scenario;
 use dptco_iox::Iceoryx2;
@@ -60,10 +61,15 @@ fn main() -> ExitCode {
     }
 }
 
-/// Everything that can fail on bad input, done before touching IPC.
+/// Everything that can fail on bad input, done before touching IPC: the files, and the
+/// output directory (joined to this run's claim, see `dptco_formats::outdir`) with this
+/// agent's trajectory file (locked: a second agent with this id is refused).
 struct Setup {
     scenario: Scenario,
     engine: AgentEngine,
+    /// Held until the process ends.
+    _out: OutDir,
+    writer: TrajectoryWriter,
 }
 
 fn setup(cli: &Cli) -> Result<Setup> {
@@ -71,11 +77,24 @@ fn setup(cli: &Cli) -> Result<Setup> {
     let private = scenario.load_private(cli.id)?;
     let engine =
         AgentEngine::new(scenario.agent_params(&private)?).map_err(|e| anyhow::anyhow!("{e}"))?;
-    Ok(Setup { scenario, engine })
+    let holder = Holder::this_process(format!("agent {}", cli.id), Some(&cli.run));
+    let out = OutDir::join(&cli.out, &holder)?;
+    let writer = TrajectoryWriter::create(&cli.out, engine.id(), engine.last_row())?;
+    Ok(Setup {
+        scenario,
+        engine,
+        _out: out,
+        writer,
+    })
 }
 
 fn run(cli: &Cli, setup: Setup) -> Result<()> {
-    let Setup { scenario, engine } = setup;
+    let Setup {
+        scenario,
+        engine,
+        _out,
+        mut writer,
+    } = setup;
     let spec = &scenario.spec;
     let cfg = RunConfig::from_topology(&cli.run, &scenario.topology, spec.dimension);
     let masked = spec.privacy.is_masked();
@@ -87,9 +106,6 @@ fn run(cli: &Cli, setup: Setup) -> Result<()> {
     let tick_wait = Duration::from_millis(spec.runtime.stage_timeout_ms) * 2;
     let stages = spec.schedule.scheme.stages() as u32;
 
-    std::fs::create_dir_all(&cli.out)
-        .with_context(|| format!("cannot create {}", cli.out.display()))?;
-    let mut writer = TrajectoryWriter::create(&cli.out, engine.id(), engine.last_row())?;
     // Masked mode: the key pair comes from the operating system's random source, here at the
     // edge; the driver publishes the public key before this agent is ready.
     let masking = if masked {

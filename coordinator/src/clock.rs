@@ -34,8 +34,9 @@ pub fn run(args: &RunArgs) -> Result<()> {
     let schedule = scenario.schedule();
     let stages = spec.schedule.scheme.stages() as u32;
     let cfg = RunConfig::from_topology(&args.run, topo, spec.dimension);
-    std::fs::create_dir_all(&args.out)
-        .with_context(|| format!("cannot create {}", args.out.display()))?;
+    // Started by a launcher, this joins the launcher's claim of the directory; started by
+    // hand, it claims the directory for its run (the agents then join it).
+    let _out = crate::output_dir::join_run(&args.out, "coordinator run", &args.run)?;
 
     // The masked mode adds one key service per agent; the coordinator never reads it.
     let options = LinkOptions {

@@ -83,8 +83,7 @@ impl GapCheck {
 /// Record a run until its `Stop` or `Abort` tick, or until the coordinator is gone.
 pub fn run(args: &RunArgs) -> Result<()> {
     let scenario = Scenario::load(&args.scenario.scenario, &args.scenario.overrides())?;
-    std::fs::create_dir_all(&args.out)
-        .with_context(|| format!("cannot create {}", args.out.display()))?;
+    let _out = crate::output_dir::join_run(&args.out, "coordinator record", &args.run)?;
     let mut observer = Observer::attach(&args.run).context("cannot attach to the run")?;
     let path = args.out.join(recording::FILE_NAME);
     let header = Header {

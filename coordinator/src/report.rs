@@ -14,10 +14,12 @@ use dptco_report::{Outcome, ReportError, RunData};
 use std::path::PathBuf;
 
 /// Name of the folder inside the output directory that receives the report.
-pub const REPORT_DIR: &str = "report";
+pub const REPORT_DIR: &str = dptco_formats::outdir::REPORT_DIR;
 
 /// Write the report and print the table and where the files are.
 pub fn run(args: &ReportArgs) -> Result<()> {
+    // Nothing may rewrite the run's directory while it is read and its report written.
+    let _dir = crate::output_dir::claim_to_read(&args.dir, "coordinator report")?;
     let record = RunRecord::read(&args.dir.join(SUMMARY_FILE))?;
     let scenario = locate(args, &record)?;
     let data = RunData::load(scenario, &args.dir).map_err(bad_input_stays_visible)?;

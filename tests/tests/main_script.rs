@@ -1,14 +1,15 @@
 //! The README's main job: `scripts/ring6.sh` with no scenario arguments runs Example 1 on the
-//! ring of six as 7 processes, meets Example 1's accuracy thresholds and writes the report.
+//! ring of six as 7 processes, meets Example 1's accuracy thresholds and writes the report;
+//! run a second time into the same directory, it replaces the first run's results and says so.
 
 use dptco_tests::*;
-use std::process::Command;
+use std::path::Path;
+use std::process::{Command, Output};
 
-#[test]
-fn ring6_script_runs_example1_and_meets_the_thresholds() {
-    let out = scratch("ring6-script");
+/// `scripts/ring6.sh --out OUT --run RUN`; panics unless it succeeds.
+fn ring6(out: &Path, run: &str) -> Output {
     let o = Command::new(root().join("scripts/ring6.sh"))
-        .args(["--out", out.to_str().unwrap(), "--run", &run_id("script")])
+        .args(["--out", out.to_str().unwrap(), "--run", run])
         .env("DPTCO_NO_BUILD", "1")
         .output()
         .expect("run scripts/ring6.sh");
@@ -16,6 +17,28 @@ fn ring6_script_runs_example1_and_meets_the_thresholds() {
         o.status.success(),
         "ring6.sh failed: {}",
         String::from_utf8_lossy(&o.stderr)
+    );
+    o
+}
+
+#[test]
+fn ring6_script_runs_example1_and_meets_the_thresholds() {
+    let out = scratch("ring6-script");
+    let first = ring6(&out, &run_id("script"));
+    assert!(
+        !String::from_utf8_lossy(&first.stderr).contains("replaced"),
+        "nothing to replace in a fresh directory"
+    );
+    // The main job runs twice in a row into one directory and says what it replaced.
+    let o = ring6(&out, &run_id("scriptagain"));
+    let stderr = String::from_utf8_lossy(&o.stderr);
+    let replaced = format!(
+        "replaced the results of an earlier run of paper-example1 in {}: summary.json, agent-1.csv,",
+        out.display()
+    );
+    assert!(
+        stderr.contains(&replaced) && stderr.contains("agent-6.csv, report/"),
+        "the second run must say what it replaced: {stderr}"
     );
     let stdout = String::from_utf8_lossy(&o.stdout);
     assert!(
@@ -64,4 +87,5 @@ fn ring6_script_runs_example1_and_meets_the_thresholds() {
             assert!(stdout.contains(stem), "does not say where {stem} is");
         }
     }
+    std::fs::remove_dir_all(&out).expect("remove the scratch directory");
 }

@@ -34,7 +34,7 @@ pub enum OutputError {
     Io {
         /// The file.
         path: PathBuf,
-        /// What was being done: `read`, `create`, `write the header`, `write`.
+        /// What was being done: `read`, `create`, `lock`, `truncate`, `write the header`, `write`.
         action: &'static str,
         /// The cause.
         cause: std::io::Error,
@@ -42,6 +42,12 @@ pub enum OutputError {
     /// Appending a trajectory row or finishing the file failed (the message names the file).
     #[error(transparent)]
     Append(#[from] AppendError),
+    /// A trajectory file is being written by another process (it holds the file's lock).
+    #[error("{path}: is being written by another process (an agent with the same id and output directory?)")]
+    InUse {
+        /// The file.
+        path: PathBuf,
+    },
     /// A trajectory file is not UTF-8.
     #[error("{path}: not UTF-8: {cause}")]
     NotUtf8 {
@@ -186,16 +192,26 @@ pub struct TrajectoryWriter {
 }
 
 impl TrajectoryWriter {
-    /// Create `dir/agent-<id>.csv` and write the header for rows shaped like `first`.
+    /// Create `dir/agent-<id>.csv` and write the header for rows shaped like `first`. The
+    /// writer holds an exclusive `flock` on the file while it lives: a second writer of the
+    /// same file fails with [`OutputError::InUse`].
     pub fn create(dir: &Path, id: u32, first: &Row) -> Result<Self, OutputError> {
         let path = dir.join(csv_name(id));
+        // Opened without truncation and locked first: a file that another process is
+        // writing (and has mapped) is refused, never cut under it.
         let mut file = std::fs::OpenOptions::new()
             .read(true)
             .write(true)
             .create(true)
-            .truncate(true)
+            .truncate(false)
             .open(&path)
             .map_err(io_error(&path, "create"))?;
+        match file.try_lock() {
+            Ok(()) => {}
+            Err(std::fs::TryLockError::WouldBlock) => return Err(OutputError::InUse { path }),
+            Err(std::fs::TryLockError::Error(cause)) => return Err(io_error(&path, "lock")(cause)),
+        }
+        file.set_len(0).map_err(io_error(&path, "truncate"))?;
         let header = format!("{}\n", csv_header(first));
         file.write_all(header.as_bytes())
             .map_err(io_error(&path, "write the header"))?;
@@ -618,6 +634,41 @@ mod tests {
             let expected = format!("{}: {what}", path.display());
             assert!(message.starts_with(&expected), "{message}");
         }
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[test]
+    fn a_trajectory_being_written_is_refused_to_a_second_writer_and_left_intact() {
+        let dir = scratch("second-writer");
+        let row = Row {
+            t: 0.0,
+            mu: 1.0,
+            y: vec![1.0],
+            varpi: vec![2.0],
+            u: vec![],
+            theta_hat: None,
+            p: vec![0.0],
+            x: vec![],
+        };
+        let mut first = TrajectoryWriter::create(&dir, 4, &row).unwrap();
+        first.write(&row).unwrap();
+        let second = TrajectoryWriter::create(&dir, 4, &row).err().unwrap();
+        assert!(matches!(second, OutputError::InUse { .. }), "{second:?}");
+        assert!(
+            second
+                .to_string()
+                .starts_with(&format!("{}: is being written", first.path().display())),
+            "{second}"
+        );
+        first.finish().unwrap();
+        let text = std::fs::read_to_string(first.path()).unwrap();
+        assert_eq!(text.lines().count(), 2, "{text}");
+        drop(first);
+        // Once the first writer is gone the file may be rewritten.
+        let mut again = TrajectoryWriter::create(&dir, 4, &row).unwrap();
+        again.finish().unwrap();
+        let text = std::fs::read_to_string(again.path()).unwrap();
+        assert_eq!(text.lines().count(), 1, "{text}");
         std::fs::remove_dir_all(&dir).unwrap();
     }
 
