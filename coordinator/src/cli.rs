@@ -31,6 +31,10 @@ pub enum Command {
     Run(RunArgs),
     /// Start the coordinator and every agent as separate processes, then analyse the run.
     Launch(LaunchArgs),
+    /// Remove what dead runs left in shared memory (/dev/shm and iceoryx2's directories),
+    /// e.g. after a launcher was killed with SIGKILL; a live run is never touched. `launch`
+    /// does the same at start.
+    Clean,
     /// Complete an output directory's summary.json from its trajectories (reads every
     /// private file).
     Summarize(SummarizeArgs),
@@ -70,9 +74,14 @@ pub struct LaunchArgs {
     /// Run id (default: derived from the process id and the clock).
     #[arg(long)]
     pub run: Option<String>,
-    /// Output directory.
+    /// Output directory. One in use by another run is refused; one that holds an earlier
+    /// run's results is refused unless `--force` is given.
     #[arg(long)]
     pub out: PathBuf,
+    /// Replace the results of an earlier run in the output directory (trajectories,
+    /// summary.json, recording, report/): they are removed before the run starts.
+    #[arg(long)]
+    pub force: bool,
     /// Print no results table.
     #[arg(long)]
     pub quiet: bool,
@@ -168,9 +177,13 @@ pub struct SimulateArgs {
     /// The scenario.
     #[command(flatten)]
     pub scenario: ScenarioArgs,
-    /// Output directory (created if missing).
+    /// Output directory (created if missing). One in use is refused; one that holds an
+    /// earlier run's results is refused unless `--force` is given.
     #[arg(long)]
     pub out: PathBuf,
+    /// Replace the results of an earlier run in the output directory.
+    #[arg(long)]
+    pub force: bool,
 }
 
 /// `coordinator scaffold`.
@@ -190,7 +203,8 @@ pub struct ScaffoldArgs {
     pub dimension: usize,
 }
 
-/// Exit code for an error: 2 for bad input (files, fields, an invalid `--run` id), 1 otherwise.
+/// Exit code for an error: 2 for bad input (files, fields, an invalid `--run` id, an output
+/// directory that is refused), 1 otherwise.
 pub fn exit_code(e: &anyhow::Error) -> u8 {
     use dptco_iox::IpcError;
     use dptco_protocol::transport::ConfigError;
@@ -204,6 +218,8 @@ pub fn exit_code(e: &anyhow::Error) -> u8 {
     if e.chain().any(|c| {
         c.downcast_ref::<ScenarioError>().is_some()
             || c.downcast_ref::<dptco_formats::topology::TopologyError>()
+                .is_some()
+            || c.downcast_ref::<dptco_formats::outdir::OutDirError>()
                 .is_some()
             || bad_run_id(c)
     }) {

@@ -3,8 +3,14 @@
 //! failure, clean the run's shared memory, then analyse the outputs into `summary.json`.
 //!
 //! Before starting any process it validates every input file (public and private), so bad
-//! input costs no process and leaves nothing behind. The coordinator process itself never
-//! reads a private file.
+//! input costs no process and leaves nothing behind, and it claims the output directory
+//! (`crate::output_dir`): a directory in use by another run, or holding an earlier run's
+//! results without `--force`, is refused. The coordinator process itself never reads a
+//! private file.
+//!
+//! The pre-flight also refuses a generator step outside the scheme's stability region
+//! (`dptco_formats::stability`), and before the run is created the launcher removes the
+//! leftovers of dead runs (`crate::clean`).
 
 use crate::analysis;
 use crate::cli::LaunchArgs;
@@ -38,16 +44,25 @@ pub fn run(args: &LaunchArgs, log_format: LogFormat) -> Result<()> {
     if args.no_preflight {
         tracing::info!("--no-preflight: no private file is read here; each agent checks its own");
     } else {
-        scenario.load_all_private()?;
+        let privates = scenario.load_all_private()?;
+        // A step outside the scheme's stability region would fail mid-run instead.
+        dptco_formats::stability::check_step(&scenario, &privates)?;
     }
     let run_id = args.run.clone().unwrap_or_else(default_run_id);
     validate_run_id(&run_id)?;
     // The processes of the run inherit this process's open-file limit.
     crate::limits::ensure_open_files(&scenario)?;
     let agent_bin = agent_binary()?;
-    std::fs::create_dir_all(&args.out)
-        .with_context(|| format!("cannot create {}", args.out.display()))?;
-    let _ = std::fs::remove_file(args.out.join("summary.json"));
+    // The output directory is this run's alone, until its last process has exited.
+    let out_dir = crate::output_dir::claim_for_new_run(
+        &args.out,
+        "coordinator launch",
+        Some(&run_id),
+        args.force,
+    )?;
+    out_dir.share_with_children()?;
+    // Leftovers of runs whose processes are all gone (a launcher killed with SIGKILL).
+    crate::clean::before_launch();
     let console = Console::new(
         args.quiet,
         scenario.schedule().len() as u64,

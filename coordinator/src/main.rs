@@ -3,11 +3,13 @@
 //! code together.
 
 mod analysis;
+mod clean;
 mod cli;
 mod clock;
 mod launch;
 mod limits;
 mod observe;
+mod output_dir;
 mod record;
 mod report;
 mod scaffold;
@@ -21,6 +23,7 @@ fn summarize(args: &cli::SummarizeArgs) -> anyhow::Result<()> {
         &args.scenario.scenario,
         &args.scenario.overrides(),
     )?;
+    let _out = output_dir::claim_to_read(&args.out, "coordinator summarize")?;
     let summary = analysis::complete_summary(&scenario, &args.out)?;
     print!("{}", analysis::table(&summary));
     Ok(())
@@ -34,6 +37,7 @@ fn main() -> ExitCode {
         cli::Command::Scaffold(args) => scaffold::run(&args),
         cli::Command::Run(args) => clock::run(&args),
         cli::Command::Launch(args) => launch::run(&args, cli.log_format),
+        cli::Command::Clean => clean::run(),
         cli::Command::Summarize(args) => summarize(&args),
         cli::Command::Record(args) => record::run(&args),
         cli::Command::Recording(args) => record::tables(&args),

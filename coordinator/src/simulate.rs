@@ -1,4 +1,5 @@
-//! `coordinator simulate`: the in-process simulator.
+//! `coordinator simulate`: the in-process simulator. Like `launch`, it claims its output
+//! directory first (`crate::output_dir`).
 
 use crate::cli::SimulateArgs;
 use anyhow::{Context, Result};
@@ -12,8 +13,9 @@ use std::time::Instant;
 pub fn run(args: &SimulateArgs) -> Result<()> {
     let scenario = Scenario::load(&args.scenario.scenario, &args.scenario.overrides())?;
     let privates = scenario.load_all_private()?;
-    std::fs::create_dir_all(&args.out)
-        .with_context(|| format!("cannot create {}", args.out.display()))?;
+    dptco_formats::stability::check_step(&scenario, &privates)?;
+    let _out =
+        crate::output_dir::claim_for_new_run(&args.out, "coordinator simulate", None, args.force)?;
     let spectrum = scenario.topology.spectrum();
     tracing::info!(
         scenario = %scenario.spec.name,

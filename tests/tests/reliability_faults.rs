@@ -489,11 +489,50 @@ fn killed_coordinator_makes_every_agent_exit_within_2_s() {
     dptco_iox::cleanup_run(&run).expect("nothing to clean");
 }
 
+/// The in-process simulator's run of a scenario, through the library (the `simulate` binary
+/// refuses an unstable step before it runs): its trajectory files in `out`, and its failure,
+/// tick count and per-agent last states as in a `summary.json`.
+fn simulate_in_process(dir: &Path, out: &Path) -> Value {
+    use dptco_formats::output::{AgentOutcome, TrajectoryWriter};
+    use dptco_formats::scenario::{Overrides, Scenario};
+    let scenario = Scenario::load(dir, &Overrides::default()).unwrap();
+    let privates = scenario.load_all_private().unwrap();
+    let sim = dptco_protocol::simulate::run(&scenario, &privates, None, |_, _| {}).unwrap();
+    let mut per_agent = Vec::new();
+    for (i, p) in privates.iter().enumerate() {
+        let rows = &sim.rows[i];
+        let mut writer = TrajectoryWriter::create(out, p.id, &rows[0]).unwrap();
+        for row in rows {
+            writer.write(row).unwrap();
+        }
+        writer.finish().unwrap();
+        let o = AgentOutcome::from_rows(p.id, rows, sim.peak_u[i]);
+        per_agent.push(serde_json::json!({
+            "id": p.id,
+            "t_final": o.t_final,
+            "y_final": o.y_final,
+            "varpi_final": o.varpi_final,
+        }));
+    }
+    let failure = sim.failure.expect("the simulation stops too");
+    let record = serde_json::json!({
+        "failure": { "agent": failure.agent, "tick": failure.tick, "stage": failure.stage },
+        "ticks": sim.ticks,
+        "per_agent": per_agent,
+    });
+    // Through text, as a summary.json is read: serde_json's float parser may round the
+    // last bit of a huge number differently from the value it printed.
+    serde_json::from_str(&record.to_string()).unwrap()
+}
+
 /// Agent 3's objective is positive definite but too stiff for the generator's step (Hessian
 /// 30 I, `h` about 0.1 in `s`: outside RK4's stability region), so the run diverges and agent
-/// 3's state overflows in the middle of the run (tick 1170 of 2073). Agent 3 reports the
-/// non-finite state, the run stops cleanly and the completed summary records the agent, the
-/// tick and every agent's last finite state, as the in-process simulator does.
+/// 3's state overflows in the middle of the run (tick 1170 of 2073). The pre-flight, which
+/// knows `lambda_N` and every Hessian, refuses the step (exit code 2); without it
+/// (`--no-preflight`: each agent knows only its own objective) the run starts, agent 3 reports
+/// the non-finite state, the run stops cleanly and the summary (completed by
+/// `coordinator summarize`) records the agent, the tick and every agent's last finite state,
+/// as the in-process simulator does.
 #[test]
 fn agent_reporting_a_non_finite_state_stops_the_run_and_the_summary_records_it() {
     let _serial = serial();
@@ -505,22 +544,34 @@ fn agent_reporting_a_non_finite_state_stops_the_run_and_the_summary_records_it()
     )
     .unwrap();
     let reference = scratch("nonfinite-simulated");
-    let o = coordinator(&[
-        "simulate",
-        "--scenario",
-        dir.to_str().unwrap(),
-        "--out",
-        reference.to_str().unwrap(),
-    ]);
-    assert_eq!(o.status.code(), Some(1), "the simulation must stop too");
-    let simulated = summary(&reference);
+    let refused = scratch("nonfinite-refused").join("out");
+    let o = launch(&dir, &refused, &run_id("nonfiniterefused"), &["--quiet"]);
+    let stderr = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(2), "the pre-flight refuses: {stderr}");
+    assert!(
+        stderr.contains("field `schedule.max_step`") && stderr.contains("stability region"),
+        "{stderr}"
+    );
+    let simulated = simulate_in_process(&dir, &reference);
 
     let out = scratch("nonfinite");
     let run = run_id("nonfinite");
     let _guard = RunGuard(run.clone());
-    let o = launch(&dir, &out, &run, &["--quiet"]);
+    let o = launch(&dir, &out, &run, &["--quiet", "--no-preflight"]);
     let stderr = String::from_utf8_lossy(&o.stderr);
     assert_eq!(o.status.code(), Some(1), "{stderr}");
+    let o = coordinator(&[
+        "summarize",
+        "--scenario",
+        dir.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(
+        o.status.success(),
+        "summarize: {}",
+        String::from_utf8_lossy(&o.stderr)
+    );
     assert!(
         stderr.contains("agent 3 reported a non-finite state"),
         "the error must name agent 3: {stderr}"

@@ -235,6 +235,44 @@ impl Schedule {
         }
     }
 
+    /// The step in `s` of the last tick [`Schedule::build`] makes, without building them: the
+    /// largest step of the schedule, since every gain grows with `mu` (all steps are equal for
+    /// `uniform-s`).
+    pub fn largest_step(clock: &NaturalClock, t_end: f64, max_step: f64, spacing: Spacing) -> f64 {
+        let n = Self::tick_count(clock, t_end, max_step, spacing);
+        match spacing {
+            Spacing::UniformS => clock.s_of_t(t_end) / n,
+            Spacing::UniformT => {
+                let t0 = clock.horizon.t0;
+                // The last tick starts where `build` puts it: t0 + (n - 1) dt.
+                let start = if n <= 1.0 {
+                    t0
+                } else {
+                    t0 + (n - 1.0) * ((t_end - t0) / n)
+                };
+                clock.s_of_t(t_end) - clock.s_of_t(start)
+            }
+        }
+    }
+
+    /// The largest `max_step` (in `s` for `uniform-s`, in `t` for `uniform-t`) for which no
+    /// step of the schedule in `s` exceeds `step` (`> 0`), up to rounding.
+    pub fn max_step_for(clock: &NaturalClock, t_end: f64, step: f64, spacing: Spacing) -> f64 {
+        match spacing {
+            Spacing::UniformS => step,
+            Spacing::UniformT => {
+                let s_end = clock.s_of_t(t_end);
+                let t0 = clock.horizon.t0;
+                if s_end <= step {
+                    t_end - t0
+                } else {
+                    // The last tick, the largest, may start no earlier than t(s_end - step).
+                    t_end - clock.t_of_s(s_end - step)
+                }
+            }
+        }
+    }
+
     /// Build the schedule: `n = ceil(span / max_step)` equal steps (in `s` or in `t`), so the
     /// last tick ends exactly at `t_end`.
     pub fn build(clock: &NaturalClock, t_end: f64, max_step: f64, spacing: Spacing) -> Schedule {
@@ -315,6 +353,43 @@ mod tests {
                 let first = Schedule::first_step(&clock, t_end, 0.05, spacing);
                 assert_eq!(first, built.ticks[0].h, "{clock:?} {spacing:?}");
                 assert!(built.ticks.iter().all(|t| t.h >= first));
+            }
+        }
+    }
+
+    #[test]
+    fn largest_step_is_the_last_built_tick_step() {
+        for clock in clocks() {
+            for spacing in [Spacing::UniformS, Spacing::UniformT] {
+                let t_end = clock.horizon.t0 + clock.horizon.big_t * (1.0 - 1e-3);
+                let built = Schedule::build(&clock, t_end, 0.05, spacing);
+                let largest = Schedule::largest_step(&clock, t_end, 0.05, spacing);
+                assert_eq!(
+                    largest,
+                    built.ticks.last().unwrap().h,
+                    "{clock:?} {spacing:?}"
+                );
+                assert!(built.ticks.iter().all(|t| t.h <= largest));
+            }
+        }
+    }
+
+    #[test]
+    fn max_step_for_a_step_keeps_every_step_below_it() {
+        for clock in clocks() {
+            let t_end = clock.horizon.t0 + clock.horizon.big_t * (1.0 - 1e-3);
+            for spacing in [Spacing::UniformS, Spacing::UniformT] {
+                for step in [0.3, 2.0] {
+                    let max_step = Schedule::max_step_for(&clock, t_end, step, spacing);
+                    let largest = Schedule::largest_step(&clock, t_end, max_step, spacing);
+                    assert!(
+                        largest <= step * (1.0 + 1e-9),
+                        "{clock:?} {spacing:?}: {largest} > {step}"
+                    );
+                    // Not much smaller than needed: half as many ticks step over the limit.
+                    let more = Schedule::largest_step(&clock, t_end, max_step * 2.0, spacing);
+                    assert!(more > step, "{clock:?} {spacing:?}: {more} vs {step}");
+                }
             }
         }
     }

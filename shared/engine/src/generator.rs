@@ -55,6 +55,35 @@ impl Scheme {
         }
     }
 
+    /// The scheme's stability interval on the negative real axis: a step `h` is stable on the
+    /// test equation `y' = -r y` (`r >= 0`) exactly when `h r <= stability_bound()`. Euler and
+    /// Heun: 2; RK4: 2.785..., the real root of `24 + 12 x + 4 x^2 + x^3 = 0` (where its
+    /// stability polynomial [`Scheme::amplification`] equals 1), negated.
+    ///
+    /// For each of the three schemes the disk `|z + b/2| <= b/2` (`b` this bound) lies inside
+    /// the whole stability region in the complex plane as well (tested below): a step whose
+    /// `h z` stays in that disk for every eigenvalue `z` of the linearisation is stable.
+    pub fn stability_bound(self) -> f64 {
+        match self {
+            Scheme::Euler | Scheme::Heun => 2.0,
+            #[allow(clippy::excessive_precision)]
+            Scheme::Rk4 => 2.785_293_563_405_282,
+        }
+    }
+
+    /// The stability polynomial `R(z)`: one step of size `h` multiplies a solution of
+    /// `y' = lambda y` by `R(h lambda)` (real `z` here). These schemes have as many stages as
+    /// their order, so `R` is the Taylor polynomial of `exp` of that degree.
+    pub fn amplification(self, z: f64) -> f64 {
+        let mut term = 1.0;
+        let mut sum = 1.0;
+        for j in 1..=self.stages() {
+            term *= z / j as f64;
+            sum += term;
+        }
+        sum
+    }
+
     /// Node `c[stage]`: the stage point is `s + c h`.
     pub fn c(self, stage: usize) -> f64 {
         match (self, stage) {
@@ -319,6 +348,47 @@ mod tests {
                 observed > order - 0.3,
                 "{scheme:?}: observed order {observed}"
             );
+        }
+    }
+
+    #[test]
+    fn stability_bounds_end_the_stable_interval_of_the_real_axis() {
+        for scheme in [Scheme::Euler, Scheme::Heun, Scheme::Rk4] {
+            let b = scheme.stability_bound();
+            let edge = scheme.amplification(-b).abs();
+            assert!((edge - 1.0).abs() < 1e-14, "{scheme:?}: |R(-b)| = {edge}");
+            for j in 1..1000 {
+                let z = -b * j as f64 / 1000.0;
+                assert!(scheme.amplification(z).abs() <= 1.0, "{scheme:?} at {z}");
+            }
+            assert!(scheme.amplification(-b * 1.001).abs() > 1.0, "{scheme:?}");
+        }
+        // A hand check: Euler's R(z) = 1 + z; Heun's R(-2) = 1 - 2 + 2 = 1.
+        assert_eq!(Scheme::Euler.amplification(-0.5), 0.5);
+        assert_eq!(Scheme::Heun.amplification(-2.0), 1.0);
+    }
+
+    /// The disk `|z + b/2| <= b/2` lies inside each scheme's stability region: sampled on its
+    /// boundary circle, with the complex stability polynomial.
+    #[test]
+    fn the_disk_on_the_stable_interval_is_stable() {
+        use nalgebra::Complex;
+        for scheme in [Scheme::Euler, Scheme::Heun, Scheme::Rk4] {
+            let r = scheme.stability_bound() / 2.0;
+            for j in 0..=4000 {
+                let theta = std::f64::consts::TAU * j as f64 / 4000.0;
+                let z = Complex::new(-r + r * theta.cos(), r * theta.sin());
+                let (mut term, mut sum) = (Complex::new(1.0, 0.0), Complex::new(1.0, 0.0));
+                for k in 1..=scheme.stages() {
+                    term *= z / k as f64;
+                    sum += term;
+                }
+                assert!(
+                    sum.norm() <= 1.0 + 1e-12,
+                    "{scheme:?} at {z}: {}",
+                    sum.norm()
+                );
+            }
         }
     }
 

@@ -2,16 +2,18 @@
 //!
 //! Topology files and graph mathematics ([`topology`]), the public scenario and the private
 //! agent files ([`scenario`], [`privacy_spec`]), trajectories and summaries ([`output`], written
-//! through [`append_file`]), recordings of wire samples ([`recording`]), scaffolded scenarios
-//! ([`scaffold`]) and the paper's design conditions evaluated for a scenario
-//! ([`conditions`]). Errors name the file and the field. Built on `dptco-engine`; knows
-//! nothing of transports.
+//! through [`append_file`]), the output directory's lock and results ([`outdir`]), recordings of wire samples ([`recording`]), scaffolded scenarios
+//! ([`scaffold`]), the paper's design conditions evaluated for a scenario ([`conditions`])
+//! and the stability of the generator's step ([`stability`]). Errors name the file and the
+//! field. Built on `dptco-engine`; knows nothing of transports.
 
 pub mod append_file;
 pub mod conditions;
+pub mod outdir;
 pub mod output;
 pub mod privacy_spec;
 pub mod recording;
 pub mod scaffold;
 pub mod scenario;
+pub mod stability;
 pub mod topology;

@@ -63,9 +63,38 @@ pub enum ScenarioError {
         /// What is wrong.
         problem: String,
     },
+    /// An agent of the topology has no private file: the topology's agent ids and the
+    /// scenario's agents (the `agent-<id>.toml` files of its private directory) differ.
+    #[error(transparent)]
+    AgentsDiffer(Box<AgentsDiffer>),
     /// The topology file is invalid.
     #[error(transparent)]
     Topology(#[from] TopologyError),
+}
+
+/// A private file that is missing because the topology lists an agent the scenario has no
+/// file for ([`ScenarioError::AgentsDiffer`]): both lists of ids and their differences.
+#[derive(Debug, Error)]
+#[error(
+    "{file}: cannot read: {cause}: the topology's agent ids and the scenario's agents differ: {topology_file} lists {topology_ids:?}, {private_dir} has private files for {scenario_ids:?} (only in the topology: {only_in_topology:?}; only in the scenario: {only_in_scenario:?})"
+)]
+pub struct AgentsDiffer {
+    /// The private file that is missing.
+    pub file: PathBuf,
+    /// Why it cannot be read (quoted, not a `source`, as for [`ScenarioError::Io`]).
+    pub cause: std::io::Error,
+    /// The topology file.
+    pub topology_file: PathBuf,
+    /// The topology's agent ids, in its order.
+    pub topology_ids: Vec<u32>,
+    /// The scenario's private directory.
+    pub private_dir: PathBuf,
+    /// The ids of the private files present there, sorted.
+    pub scenario_ids: Vec<u32>,
+    /// Ids of the topology without a private file, sorted.
+    pub only_in_topology: Vec<u32>,
+    /// Ids with a private file that the topology does not list, sorted.
+    pub only_in_scenario: Vec<u32>,
 }
 
 fn invalid(file: &Path, field: impl Into<String>, problem: impl Into<String>) -> ScenarioError {
@@ -580,9 +609,62 @@ impl Scenario {
     }
 
     /// Load and validate agent `id`'s private file (the only private file agent `id` reads).
+    /// A missing file of an agent that the topology lists is reported as
+    /// [`ScenarioError::AgentsDiffer`], with both lists of ids.
     pub fn load_private(&self, id: u32) -> Result<PrivateSpec, ScenarioError> {
         let file = self.private_file(id);
-        self.parse_private(&file, id, &read(&file)?)
+        let text = match std::fs::read_to_string(&file) {
+            Ok(text) => text,
+            Err(cause) => return Err(self.unreadable_private(id, file, cause)),
+        };
+        self.parse_private(&file, id, &text)
+    }
+
+    /// The directory of the private files.
+    pub fn private_dir(&self) -> PathBuf {
+        self.dir.join(&self.spec.private_dir)
+    }
+
+    /// The ids of the private files present in the private directory (`agent-<id>.toml`),
+    /// sorted: the scenario's agents.
+    pub fn private_ids(&self) -> std::io::Result<Vec<u32>> {
+        let mut ids: Vec<u32> = std::fs::read_dir(self.private_dir())?
+            .flatten()
+            .filter_map(|e| agent_id_of_file_name(e.file_name().to_str()?))
+            .collect();
+        ids.sort_unstable();
+        Ok(ids)
+    }
+
+    /// The error for agent `id`'s private file that cannot be read: the topology's and the
+    /// scenario's agents differ if the file is missing and the private directory can be listed.
+    fn unreadable_private(&self, id: u32, file: PathBuf, cause: std::io::Error) -> ScenarioError {
+        let listed = match self.private_ids() {
+            Ok(ids) if cause.kind() == std::io::ErrorKind::NotFound && !ids.contains(&id) => ids,
+            _ => return ScenarioError::Io { file, cause },
+        };
+        let topology_ids = self.topology.agents().to_vec();
+        let mut only_in_topology: Vec<u32> = topology_ids
+            .iter()
+            .copied()
+            .filter(|i| !listed.contains(i))
+            .collect();
+        only_in_topology.sort_unstable();
+        let only_in_scenario = listed
+            .iter()
+            .copied()
+            .filter(|i| !topology_ids.contains(i))
+            .collect();
+        ScenarioError::AgentsDiffer(Box::new(AgentsDiffer {
+            file,
+            cause,
+            topology_file: self.topology_file.clone(),
+            topology_ids,
+            private_dir: self.private_dir(),
+            scenario_ids: listed,
+            only_in_topology,
+            only_in_scenario,
+        }))
     }
 
     /// Parse and validate the text of agent `id`'s private file against this scenario; `file`
@@ -666,6 +748,14 @@ impl Scenario {
         }
         Ok(())
     }
+}
+
+/// The agent id of a private file's name `agent-<id>.toml` (the id written as
+/// [`Scenario::private_file`] writes it), if it is one.
+fn agent_id_of_file_name(name: &str) -> Option<u32> {
+    let digits = name.strip_prefix("agent-")?.strip_suffix(".toml")?;
+    let id: u32 = digits.parse().ok()?;
+    (id.to_string() == digits).then_some(id)
 }
 
 fn validate_public(file: &Path, s: &PublicSpec) -> Result<(), ScenarioError> {
@@ -756,4 +846,71 @@ fn validate_public(file: &Path, s: &PublicSpec) -> Result<(), ScenarioError> {
         ));
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn private_file_names_give_agent_ids() {
+        assert_eq!(agent_id_of_file_name("agent-1.toml"), Some(1));
+        assert_eq!(
+            agent_id_of_file_name("agent-4294967295.toml"),
+            Some(u32::MAX)
+        );
+        for other in [
+            "agent-01.toml",
+            "agent-+1.toml",
+            "agent-.toml",
+            "agent-1.toml.bak",
+            "agent-x.toml",
+            "Agent-1.toml",
+            "agent-4294967296.toml",
+        ] {
+            assert_eq!(agent_id_of_file_name(other), None, "{other}");
+        }
+    }
+
+    /// A scenario for agents 1-3 under a topology with ids [1, 9, 2]: the missing file is
+    /// named, with both lists and their differences; the listing ignores other files.
+    #[test]
+    fn a_topology_with_other_ids_than_the_private_files_is_named() {
+        let dir = std::env::temp_dir().join(format!("dptco-ids-{}", std::process::id()));
+        std::fs::create_dir_all(dir.join("private")).unwrap();
+        for name in ["agent-3.toml", "agent-1.toml", "agent-2.toml", "notes.txt"] {
+            std::fs::write(dir.join("private").join(name), "").unwrap();
+        }
+        let topology = topology::parse(
+            "name = \"t\"\nagents = [1, 9, 2]\nedges = [[1, 9], [9, 2]]\n",
+            "t.toml",
+        )
+        .unwrap();
+        let text = "name = \"s\"\ntopology = \"t.toml\"\ndimension = 1\nT = 1.0\n[gains]\nalpha = { family = \"linear\", k = 10.0 }\n";
+        let scenario = Scenario {
+            dir: dir.clone(),
+            file: dir.join(PUBLIC_FILE),
+            spec: parse_public(&dir.join(PUBLIC_FILE), text).unwrap(),
+            topology_file: dir.join("t.toml"),
+            topology,
+        };
+        assert_eq!(scenario.private_ids().unwrap(), vec![1, 2, 3]);
+        let err = scenario.load_private(9).unwrap_err();
+        assert!(matches!(err, ScenarioError::AgentsDiffer(_)), "{err:?}");
+        let text = err.to_string();
+        let file = dir.join("private/agent-9.toml");
+        for words in [
+            format!("{}: cannot read", file.display()),
+            "the topology's agent ids and the scenario's agents differ".to_owned(),
+            format!("{} lists [1, 9, 2]", dir.join("t.toml").display()),
+            format!(
+                "{} has private files for [1, 2, 3]",
+                dir.join("private").display()
+            ),
+            "only in the topology: [9]; only in the scenario: [3]".to_owned(),
+        ] {
+            assert!(text.contains(&words), "{words:?} not in {text}");
+        }
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
 }

@@ -5,6 +5,7 @@
 use crate::error::IpcError;
 use crate::names::{iceoryx_config, run_prefix, SHM_DIR};
 use crate::wait::list_nodes;
+use iceoryx2::config::Config;
 use iceoryx2::node::NodeView;
 use iceoryx2::prelude::*;
 use std::path::{Path, PathBuf};
@@ -81,10 +82,21 @@ pub fn leftover_files(run_id: &str) -> Vec<PathBuf> {
     };
     let prefix = run_prefix(run_id);
     let mut found = Vec::new();
-    collect_prefixed(Path::new(SHM_DIR), &prefix, 0, &mut found);
-    collect_prefixed(&path_of(config.global.root_path()), &prefix, 2, &mut found);
+    for (dir, depth) in search_dirs(&config) {
+        collect_prefixed(&dir, &prefix, depth, &mut found);
+    }
     found.sort();
     found
+}
+
+/// Where a run's files are, with how many levels of subdirectories to search: the
+/// shared-memory directory itself, and iceoryx2's root directory with its `nodes/<id>/` and
+/// `services/` subdirectories. The same for every run (only the file prefix differs).
+pub(crate) fn search_dirs(config: &Config) -> [(PathBuf, usize); 2] {
+    [
+        (PathBuf::from(SHM_DIR), 0),
+        (path_of(config.global.root_path()), 2),
+    ]
 }
 
 /// A path of iceoryx2's configuration as a file-system path.
@@ -94,7 +106,7 @@ fn path_of(path: &iceoryx2::prelude::Path) -> PathBuf {
 
 /// Adds the non-directory entries of `dir` whose name starts with `prefix`, descending into
 /// subdirectories up to `depth` levels.
-fn collect_prefixed(dir: &Path, prefix: &str, depth: usize, found: &mut Vec<PathBuf>) {
+pub(crate) fn collect_prefixed(dir: &Path, prefix: &str, depth: usize, found: &mut Vec<PathBuf>) {
     let Ok(entries) = std::fs::read_dir(dir) else {
         return;
     };

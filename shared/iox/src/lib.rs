@@ -76,6 +76,9 @@
 //! segment after the last process exits, and a killed process leaves its resources behind until
 //! someone removes them: call [`cleanup_run`] before a run starts with a reused id and after all
 //! its processes have exited. [`leftover_files`] lists what is left of a run on disk.
+//! [`runs_with_files`] lists every run that has files on this machine, and [`clean_dead_runs`]
+//! removes the leftovers of each one whose processes are all gone (a launcher killed with
+//! SIGKILL cleans nothing), never touching a live run.
 //!
 //! The links install no signal handlers; signal handling is left to the binaries.
 //!
@@ -103,7 +106,8 @@
 //! - `agent`: [`AgentLink`];
 //! - `transport`: [`Iceoryx2`];
 //! - `listing` and `observer`: [`Observer`] and what it reports;
-//! - `cleanup`: [`cleanup_run`], [`leftover_files`].
+//! - `cleanup`: [`cleanup_run`], [`leftover_files`];
+//! - `runs`: [`runs_with_files`], [`clean_dead_runs`].
 //!
 //! [`WireTick`]: dptco_protocol::wire::WireTick
 //! [`Done`]: dptco_protocol::wire::Done
@@ -133,6 +137,7 @@ mod names;
 mod observer;
 pub mod placement;
 mod ports;
+mod runs;
 mod services;
 mod transport;
 mod wait;
@@ -153,5 +158,6 @@ pub use names::{
     OBSERVER_NODE_NAME, OBSERVER_SLOTS, SHM_DIR,
 };
 pub use observer::Observer;
+pub use runs::{clean_dead_runs, runs_with_files, CleanedRun, DeadRunsReport, LiveRun};
 pub use transport::Iceoryx2;
 pub use wait::poll_listener;

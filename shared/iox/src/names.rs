@@ -48,10 +48,14 @@ pub(crate) const EVENT_PEER_DEAD: EventId = EventId::new(1);
 /// Largest event id of the run's event services.
 pub(crate) const EVENT_ID_MAX: usize = 1;
 
+/// Start of the file name of everything iceoryx2 creates for any dptco run: the run's prefix
+/// is this, the run id and a `.` ([`run_prefix`]).
+pub(crate) const FILE_PREFIX: &str = "dptco.";
+
 /// File-name prefix of everything iceoryx2 creates for the run. The terminating `.` cannot
 /// occur in a run id, so no run's prefix is a prefix of another's.
 pub(crate) fn run_prefix(run_id: &str) -> String {
-    format!("dptco.{run_id}.")
+    format!("{FILE_PREFIX}{run_id}.")
 }
 
 /// The iceoryx2 configuration of a run: defaults, with the run's own prefix and a creation

@@ -121,8 +121,18 @@ fn a_missing_private_file_is_refused() {
     let file = dir.join("private/agent-3.toml");
     std::fs::remove_file(&file).expect("remove a private file");
     let err = privates_refused(&dir);
-    assert!(matches!(err, ScenarioError::Io { .. }), "{err:?}");
-    assert_names(&err, &file, "cannot read", &[]);
+    // The topology lists agent 3, the private directory has no file for it.
+    assert!(matches!(err, ScenarioError::AgentsDiffer(_)), "{err:?}");
+    assert_names(
+        &err,
+        &file,
+        "cannot read",
+        &[
+            "the topology's agent ids and the scenario's agents differ",
+            "has private files for [1, 2, 4, 5, 6]",
+            "only in the topology: [3]; only in the scenario: []",
+        ],
+    );
 }
 
 #[test]
