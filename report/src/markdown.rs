@@ -8,7 +8,6 @@ use crate::figures::Outcome;
 use crate::table::{peak_u, vector};
 use dptco_engine::clock::Spacing;
 use dptco_engine::gains::GainFn;
-use dptco_engine::generator::Scheme;
 use std::fmt::Write;
 use std::path::Path;
 
@@ -118,11 +117,7 @@ pub fn markdown(run: &RunData, figures: &[Outcome]) -> String {
         "| Section VI gain α_ξ(μ) | {} |",
         gain(spec.gains.alpha_xi)
     );
-    let scheme = match spec.schedule.scheme {
-        Scheme::Euler => "euler",
-        Scheme::Heun => "heun",
-        Scheme::Rk4 => "rk4",
-    };
+    let scheme = spec.schedule.scheme.name();
     let (spacing, clock) = match spec.schedule.spacing {
         Spacing::UniformS => ("uniform-s", "s"),
         Spacing::UniformT => ("uniform-t", "t"),

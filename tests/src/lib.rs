@@ -292,3 +292,50 @@ pub fn try_signal(pid: i32, sig: i32) -> bool {
     // SAFETY: kill(2) has no memory-safety preconditions.
     unsafe { libc::kill(pid, sig) == 0 }
 }
+
+/// Nothing of the run is left: no process, no shared memory, no iceoryx2 file. `what` names
+/// the moment in the failure messages.
+pub fn assert_nothing_left(run: &str, what: &str) {
+    assert!(
+        run_pids(run).is_empty(),
+        "{what}: processes left: {:?}",
+        run_pids(run)
+    );
+    assert_eq!(
+        shm_entries(run),
+        Vec::<String>::new(),
+        "{what}: shared memory left"
+    );
+    assert_eq!(
+        dptco_iox::leftover_files(run),
+        Vec::<PathBuf>::new(),
+        "{what}: iceoryx2 files left"
+    );
+}
+
+/// Check that a finished command was refused as bad input without starting anything: exit
+/// code 2, every one of `words` in its stderr, no forwarded child log, no output directory,
+/// nothing of the run left. Returns its stderr.
+pub fn assert_refused(o: &Output, case: &str, out: &Path, run: &str, words: &[&str]) -> String {
+    let stderr = String::from_utf8_lossy(&o.stderr).into_owned();
+    assert_eq!(
+        o.status.code(),
+        Some(2),
+        "{case}: exit code 2 expected, got {:?}: {stderr}",
+        o.status
+    );
+    for w in words {
+        assert!(
+            stderr.contains(w),
+            "{case}: the message must mention {w:?}: {stderr}"
+        );
+    }
+    assert!(
+        !stderr.contains("[coordinator]") && !stderr.contains("[agent "),
+        "{case}: no process of the run may start: {stderr}"
+    );
+    assert!(!out.exists(), "{case}: the output directory was created");
+    assert_nothing_left(run, case);
+    eprintln!("{case}: refused: {}", stderr.trim_end());
+    stderr
+}

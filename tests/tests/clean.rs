@@ -183,16 +183,7 @@ fn clean_removes_a_killed_launchers_leftovers_and_leaves_a_live_run_untouched() 
     );
 
     // The dead run's leftovers are gone, and the output names each of them and the run.
-    assert_eq!(
-        shm_entries(&dead),
-        Vec::<String>::new(),
-        "shared memory left"
-    );
-    assert_eq!(
-        dptco_iox::leftover_files(&dead),
-        Vec::<PathBuf>::new(),
-        "iceoryx2 files left"
-    );
+    assert_nothing_left(&dead, "the dead run");
     for name in &left {
         assert!(
             stdout.contains(&format!("removed /dev/shm/{name}")),
@@ -255,16 +246,7 @@ fn launch_removes_a_killed_launchers_leftovers_at_start_and_logs_it() {
         .find(|l| l.contains("removed the leftovers of a dead run") && l.contains(&dead))
         .unwrap_or_else(|| panic!("the launch must log the dead run it cleaned: {stderr}"));
     eprintln!("{line}");
-    assert_eq!(
-        shm_entries(&dead),
-        Vec::<String>::new(),
-        "shared memory left"
-    );
-    assert_eq!(
-        dptco_iox::leftover_files(&dead),
-        Vec::<PathBuf>::new(),
-        "iceoryx2 files left"
-    );
+    assert_nothing_left(&dead, "the dead run");
     assert_eq!(shm_entries(&next), Vec::<String>::new());
     std::fs::remove_dir_all(&base).unwrap();
 }

@@ -5,7 +5,6 @@
 //! public summary is completed by `coordinator summarize` where the files are.
 
 use dptco_tests::*;
-use std::path::PathBuf;
 
 #[test]
 fn without_preflight_an_agent_refuses_its_own_bad_file_and_the_run_stops_naming_it() {
@@ -28,9 +27,7 @@ fn without_preflight_an_agent_refuses_its_own_bad_file_and_the_run_stops_naming_
     // The pre-flight really was skipped: the coordinator and the other agents had started.
     assert!(stderr.contains("[coordinator]"), "{stderr}");
     // Nothing is left: no process, no shared memory, no iceoryx2 files.
-    assert!(run_pids(&run).is_empty(), "a process of the run is alive");
-    assert_eq!(shm_entries(&run), Vec::<String>::new());
-    assert_eq!(dptco_iox::leftover_files(&run), Vec::<PathBuf>::new());
+    assert_nothing_left(&run, "after the refused agent");
 }
 
 #[test]

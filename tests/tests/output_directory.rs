@@ -77,21 +77,6 @@ fn trajectories(out: &Path) -> Vec<Vec<u8>> {
         .collect()
 }
 
-/// No process, shared memory or iceoryx2 file of `run` is left.
-fn assert_nothing_left(run: &str) {
-    assert!(
-        run_pids(run).is_empty(),
-        "processes left: {:?}",
-        run_pids(run)
-    );
-    assert_eq!(shm_entries(run), Vec::<String>::new(), "shared memory left");
-    assert_eq!(
-        dptco_iox::leftover_files(run),
-        Vec::<PathBuf>::new(),
-        "iceoryx2 files left"
-    );
-}
-
 /// A refusal before any process started: exit code 2, no child's log line, nothing of the
 /// refused run anywhere.
 fn assert_refused_before_starting(o: &Output, run: &str) {
@@ -101,7 +86,7 @@ fn assert_refused_before_starting(o: &Output, run: &str) {
         !err.contains("[coordinator]") && !err.contains("[agent"),
         "a process of the refused run started: {err}"
     );
-    assert_nothing_left(run);
+    assert_nothing_left(run, "the refused run");
 }
 
 #[test]
@@ -153,7 +138,7 @@ fn a_second_launch_into_a_directory_in_use_is_refused_and_starts_no_process() {
         trajectories(&alone),
         "the first run's trajectories must be exactly those of the run alone"
     );
-    assert_nothing_left(&first);
+    assert_nothing_left(&first, "the first run");
 }
 
 #[test]
@@ -233,7 +218,7 @@ fn an_earlier_runs_results_are_refused_and_replaced_with_force() {
         std::fs::read_to_string(dir.join("notes.txt")).unwrap(),
         "mine"
     );
-    assert_nothing_left(&forced);
+    assert_nothing_left(&forced, "the forced run");
 }
 
 #[test]
@@ -294,10 +279,10 @@ fn a_killed_run_leaves_no_lock_behind() {
     let reference = made.dir("outdir-killed-reference");
     simulate(&quad, &reference, &[]);
     assert_eq!(trajectories(&dir), trajectories(&reference));
-    assert_nothing_left(&next);
+    assert_nothing_left(&next, "the next run");
     // Nobody cleaned up after the killed launcher: its shared memory is removed here.
     dptco_iox::cleanup_run(&killed).expect("clean the killed run");
-    assert_nothing_left(&killed);
+    assert_nothing_left(&killed, "the killed run");
 }
 
 /// An agent started by hand into `out` for run `run`.
@@ -367,6 +352,6 @@ fn agents_of_another_run_or_with_a_taken_id_are_refused() {
     first.wait().expect("reap agent 1");
     for run in [&run, &other] {
         let _ = dptco_iox::cleanup_run(run);
-        assert_nothing_left(run);
+        assert_nothing_left(run, "a run of the test");
     }
 }

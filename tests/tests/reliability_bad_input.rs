@@ -11,45 +11,6 @@ use std::os::unix::process::CommandExt;
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output, Stdio};
 
-/// Check that a finished launch was refused as bad input without starting anything; returns
-/// its stderr.
-fn assert_refused(o: &Output, case: &str, out: &Path, run: &str, words: &[&str]) -> String {
-    let stderr = String::from_utf8_lossy(&o.stderr).into_owned();
-    assert_eq!(
-        o.status.code(),
-        Some(2),
-        "{case}: exit code 2 expected, got {:?}: {stderr}",
-        o.status
-    );
-    for w in words {
-        assert!(
-            stderr.contains(w),
-            "{case}: the message must mention {w:?}: {stderr}"
-        );
-    }
-    assert!(
-        !stderr.contains("[coordinator]") && !stderr.contains("[agent "),
-        "{case}: no process of the run may start: {stderr}"
-    );
-    assert!(!out.exists(), "{case}: the output directory was created");
-    assert_eq!(
-        shm_entries(run),
-        Vec::<String>::new(),
-        "{case}: shared memory"
-    );
-    assert_eq!(
-        dptco_iox::leftover_files(run),
-        Vec::<PathBuf>::new(),
-        "{case}: iceoryx2 files"
-    );
-    assert!(
-        run_pids(run).is_empty(),
-        "{case}: a process of the run is alive"
-    );
-    eprintln!("{case}: refused: {}", stderr.trim_end());
-    stderr
-}
-
 /// Launch `scenario` with `extra` flags; it must be refused as bad input, with a message that
 /// contains every one of `words` (the file, the field, the problem).
 fn refused(case: &str, scenario: &Path, extra: &[&str], words: &[&str]) -> String {

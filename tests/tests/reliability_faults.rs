@@ -179,25 +179,6 @@ fn coordinator_pid(run: &str) -> i32 {
 /// The agent ids of the shipped six-agent scenarios.
 const IDS: [u32; 6] = [1, 2, 3, 4, 5, 6];
 
-/// Nothing of the run is left: no process, no shared memory, no iceoryx2 file.
-fn assert_nothing_left(run: &str, what: &str) {
-    assert!(
-        run_pids(run).is_empty(),
-        "{what}: processes left: {:?}",
-        run_pids(run)
-    );
-    assert_eq!(
-        shm_entries(run),
-        Vec::<String>::new(),
-        "{what}: shared memory left"
-    );
-    assert_eq!(
-        dptco_iox::leftover_files(run),
-        Vec::<PathBuf>::new(),
-        "{what}: iceoryx2 files left"
-    );
-}
-
 /// Every agent's trajectory file of a stopped run ends with a whole line and is a prefix of
 /// the reference trajectory (so every row is whole and correct), with a row for each of the
 /// `ticks` ticks the coordinator completed (and possibly one more, of the tick in progress).

@@ -26,6 +26,15 @@ pub enum Scheme {
 }
 
 impl Scheme {
+    /// The scheme's name as written in `schedule.scheme` (its serde form).
+    pub fn name(self) -> &'static str {
+        match self {
+            Scheme::Euler => "euler",
+            Scheme::Heun => "heun",
+            Scheme::Rk4 => "rk4",
+        }
+    }
+
     /// Number of stages, i.e. exchange rounds per tick.
     pub fn stages(self) -> usize {
         match self {
@@ -348,6 +357,18 @@ mod tests {
                 observed > order - 0.3,
                 "{scheme:?}: observed order {observed}"
             );
+        }
+    }
+
+    #[test]
+    fn scheme_names_are_their_file_form() {
+        #[derive(serde::Deserialize)]
+        struct File {
+            scheme: Scheme,
+        }
+        for scheme in [Scheme::Euler, Scheme::Heun, Scheme::Rk4] {
+            let file: File = toml::from_str(&format!("scheme = \"{}\"", scheme.name())).unwrap();
+            assert_eq!(file.scheme, scheme);
         }
     }
 

@@ -165,7 +165,7 @@ pub fn check_step(
 /// What is wrong with an unstable step, and which `max_step` would do.
 fn refusal(scenario: &Scenario, s: &StepStability) -> String {
     let schedule = &scenario.spec.schedule;
-    let name = scheme_name(s.scheme);
+    let name = s.scheme.name();
     let rate = if s.exact {
         format!(
             "the largest eigenvalue of L + H, {:.3e} (L: the weighted Laplacian of {}, lambda_N = {:.3e}; H: the agents' Hessians, the largest eigenvalue {:.3e})",
@@ -317,15 +317,6 @@ fn optimum_or_mean(privates: &[PrivateSpec], m: usize) -> Vec<f64> {
     match solver::solve(&objectives, &mean) {
         Some(opt) if opt.z.iter().all(|z| z.is_finite()) => opt.z,
         _ => mean,
-    }
-}
-
-/// The scheme's name as written in `schedule.scheme`.
-fn scheme_name(scheme: Scheme) -> &'static str {
-    match scheme {
-        Scheme::Euler => "euler",
-        Scheme::Heun => "heun",
-        Scheme::Rk4 => "rk4",
     }
 }
 

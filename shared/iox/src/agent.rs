@@ -9,7 +9,7 @@ use crate::services::{
     create_node, Access, EstimateSubscriber, HeldServices, RunServices, ESTIMATE_BUFFER,
 };
 use crate::wait::{liveness_and_pids, process_exists, Liveness};
-use dptco_protocol::neighbours::{NeighbourBuffer, Offered};
+use dptco_protocol::neighbours::{Missing, NeighbourBuffer, Offered};
 use dptco_protocol::tag::Tag;
 use dptco_protocol::transport::{AgentPort, Command, LinkOptions, RunConfig, KEY_LEN};
 use dptco_protocol::wire::{Done, DoneKind, EstimateHeader, PublicKey, TickKind, WireTick};
@@ -296,7 +296,7 @@ impl AgentPort for AgentLink {
 
     /// The public key of each neighbour, in the order of `neighbours[agent]`. Call once the
     /// first tick has arrived: every key was sent before it. Does not block; fails with
-    /// [`IpcError::MissingKey`] naming the first neighbour whose key is not there.
+    /// [`Missing::Key`] naming the first neighbour whose key is not there.
     fn read_neighbour_keys(&mut self) -> Result<Vec<[u8; KEY_LEN]>, IpcError> {
         if self.key_publisher.is_none() {
             return Err(self.no_key_exchange());
@@ -326,7 +326,7 @@ impl AgentPort for AgentLink {
                 }
                 port.key = Some(key.key);
             }
-            keys.push(port.key.ok_or(IpcError::MissingKey {
+            keys.push(port.key.ok_or(Missing::Key {
                 neighbour: port.agent,
             })?);
         }
@@ -391,7 +391,7 @@ impl AgentPort for AgentLink {
 
     /// Fills `out[p]` with the estimate of neighbour `neighbours[agent][p]` tagged exactly
     /// `tag`. Estimates with later tags are kept for later calls, earlier ones dropped. Fails
-    /// with [`IpcError::MissingEstimate`] naming the first neighbour without such an estimate.
+    /// with [`Missing::Estimate`] naming the first neighbour without such an estimate.
     /// Does not block.
     fn read_neighbours(&mut self, tag: Tag, out: &mut [Vec<f64>]) -> Result<(), IpcError> {
         if out.len() != self.neighbours.len() {
@@ -405,11 +405,7 @@ impl AgentPort for AgentLink {
         let dim = self.cfg.dim;
         for (port, slot) in self.neighbours.iter_mut().zip(out) {
             if !port.take(tag, dim, slot)? {
-                return Err(IpcError::MissingEstimate {
-                    neighbour: port.buffer.neighbour(),
-                    tag,
-                    latest: port.buffer.latest(),
-                });
+                return Err(port.buffer.missing(tag).into());
             }
         }
         Ok(())

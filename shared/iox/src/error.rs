@@ -1,7 +1,7 @@
 //! [`IpcError`], the one failure type of the iceoryx2 transport, and the constructors the
 //! other modules use to turn an iceoryx2 error into one that names its service.
 
-use dptco_protocol::tag::Tag;
+use dptco_protocol::neighbours::Missing;
 use dptco_protocol::transport::ConfigError;
 use std::fmt::Debug;
 use std::path::PathBuf;
@@ -97,25 +97,9 @@ pub enum IpcError {
         /// What was awaited.
         what: String,
     },
-    /// A neighbour's estimate for the requested round is not available.
-    #[error(
-        "no estimate of neighbour agent {neighbour} tagged {tag}; latest seen: {:?}",
-        .latest.map(|t| (t.k, t.stage))
-    )]
-    MissingEstimate {
-        /// Index of the neighbour.
-        neighbour: usize,
-        /// The requested round.
-        tag: Tag,
-        /// Tag of the latest sample received from this neighbour, if any.
-        latest: Option<Tag>,
-    },
-    /// A neighbour's public key (masked mode) had not arrived when it was needed.
-    #[error("no public key of neighbour agent {neighbour} before the first tick")]
-    MissingKey {
-        /// Index of the neighbour.
-        neighbour: usize,
-    },
+    /// A neighbour's estimate or key that a round needs is not there.
+    #[error(transparent)]
+    Missing(#[from] Missing),
     /// A received sample does not match the protocol (wrong sender, length or kind).
     #[error("malformed sample on service {service:?}: {reason}")]
     BadSample {
@@ -179,24 +163,25 @@ pub(crate) fn port_error(service: &str, port: &'static str, e: impl Debug) -> Ip
 #[cfg(test)]
 mod tests {
     use super::*;
+    use dptco_protocol::tag::Tag;
 
     /// The tags of a missing estimate read as they did with tuple tags.
     #[test]
     fn a_missing_estimate_names_the_neighbour_and_both_tags() {
-        let err = IpcError::MissingEstimate {
+        let err = IpcError::from(Missing::Estimate {
             neighbour: 3,
             tag: Tag::new(4, 1),
             latest: Some(Tag::new(2, 0)),
-        };
+        });
         assert_eq!(
             err.to_string(),
             "no estimate of neighbour agent 3 tagged (k=4, stage=1); latest seen: Some((2, 0))"
         );
-        let none = IpcError::MissingEstimate {
+        let none = IpcError::from(Missing::Estimate {
             neighbour: 0,
             tag: Tag::START,
             latest: None,
-        };
+        });
         assert!(none.to_string().ends_with("latest seen: None"), "{none}");
     }
 }

@@ -10,6 +10,7 @@ use crate::{
     OBSERVER_NODE_NAME,
 };
 use dptco_engine::clock::Tick;
+use dptco_protocol::neighbours::Missing;
 use dptco_protocol::tag::Tag;
 use dptco_protocol::transport::{
     AgentPort, Command, ConfigError, CoordinatorPort, LinkOptions, RoundError, RunConfig, Transport,
@@ -210,7 +211,10 @@ fn failures_are_reported_with_the_agent() {
                 let err = link
                     .read_neighbours(Tag::new(tag.k + 5, 0), &mut nb)
                     .unwrap_err();
-                assert!(matches!(err, IpcError::MissingEstimate { .. }), "{err}");
+                assert!(
+                    matches!(err, IpcError::Missing(Missing::Estimate { .. })),
+                    "{err}"
+                );
                 let status = if i != 1 { Done::STATUS_OK } else { 42 };
                 link.report_done(tag, status)?;
                 match link.wait_tick(deadline(20)) {

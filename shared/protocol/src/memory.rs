@@ -7,7 +7,7 @@
 //! (a protocol bug, or an agent that stopped), never a wait. The simulator drives this
 //! transport with the same loops as the processes ([`crate::drive`]).
 
-use crate::neighbours::{NeighbourBuffer, Offered};
+use crate::neighbours::{Missing, NeighbourBuffer, Offered};
 use crate::tag::Tag;
 use crate::transport::{
     AgentPort, Command, ConfigError, CoordinatorPort, LinkOptions, RoundError, RunConfig,
@@ -53,22 +53,9 @@ pub enum MemoryError {
         /// Tick of the abort.
         k: u64,
     },
-    /// A neighbour's estimate for the round is not there.
-    #[error("no estimate of neighbour agent {neighbour} tagged {tag}; latest seen: {latest:?}")]
-    MissingEstimate {
-        /// Neighbour index.
-        neighbour: usize,
-        /// The round asked for.
-        tag: Tag,
-        /// The latest tag received from that neighbour.
-        latest: Option<Tag>,
-    },
-    /// A neighbour's public key is not there (masked mode).
-    #[error("no public key of neighbour agent {neighbour} before the first tick")]
-    MissingKey {
-        /// Neighbour index.
-        neighbour: usize,
-    },
+    /// A neighbour's estimate or key that a round needs is not there.
+    #[error(transparent)]
+    Missing(#[from] Missing),
     /// A call does not fit the run (length, mode).
     #[error("invalid argument: {0}")]
     InvalidArgument(String),
@@ -284,7 +271,7 @@ impl AgentPort for MemoryAgent {
         with_board(&self.board, |b| {
             b.cfg.neighbours[self.agent]
                 .iter()
-                .map(|&j| b.keys[j].ok_or(MemoryError::MissingKey { neighbour: j }))
+                .map(|&j| b.keys[j].ok_or(Missing::Key { neighbour: j }.into()))
                 .collect()
         })
     }
@@ -354,11 +341,7 @@ impl AgentPort for MemoryAgent {
                     }
                 }
                 if !found {
-                    return Err(MemoryError::MissingEstimate {
-                        neighbour: buffer.neighbour(),
-                        tag,
-                        latest: buffer.latest(),
-                    });
+                    return Err(buffer.missing(tag).into());
                 }
             }
             Ok(())
@@ -496,7 +479,7 @@ mod tests {
         agents[1].publish_key(&[1; KEY_LEN]).unwrap();
         assert_eq!(
             agents[0].read_neighbour_keys(),
-            Err(MemoryError::MissingKey { neighbour: 2 })
+            Err(MemoryError::Missing(Missing::Key { neighbour: 2 }))
         );
         agents[2].publish_key(&[2; KEY_LEN]).unwrap();
         assert_eq!(

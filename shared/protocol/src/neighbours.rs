@@ -11,6 +11,30 @@
 use crate::tag::Tag;
 use std::cmp::Ordering;
 
+/// A message a round needs from a neighbour that is not there: the same for every transport.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+pub enum Missing {
+    /// The neighbour's estimate for the round.
+    #[error(
+        "no estimate of neighbour agent {neighbour} tagged {tag}; latest seen: {:?}",
+        .latest.map(|t| (t.k, t.stage))
+    )]
+    Estimate {
+        /// Index of the neighbour.
+        neighbour: usize,
+        /// The requested round.
+        tag: Tag,
+        /// Tag of the latest sample received from this neighbour, if any.
+        latest: Option<Tag>,
+    },
+    /// The neighbour's public key (masked mode), needed at the first tick.
+    #[error("no public key of neighbour agent {neighbour} before the first tick")]
+    Key {
+        /// Index of the neighbour.
+        neighbour: usize,
+    },
+}
+
 /// What [`NeighbourBuffer::offer`] did with a sample.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Offered {
@@ -53,6 +77,15 @@ impl NeighbourBuffer {
     /// Tag of the latest estimate received, if any (for error messages).
     pub fn latest(&self) -> Option<Tag> {
         self.latest
+    }
+
+    /// The error for a round `want` whose estimate from this neighbour is not there.
+    pub fn missing(&self, want: Tag) -> Missing {
+        Missing::Estimate {
+            neighbour: self.neighbour,
+            tag: want,
+            latest: self.latest,
+        }
     }
 
     /// Drops every kept estimate older than `want`; if one tagged `want` was kept, moves its
