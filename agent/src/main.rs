@@ -1,13 +1,15 @@
 //! `agent`: one DPTCO agent as its own process.
 //!
 //! It reads the public scenario and its own private file (no other), builds its engine, joins
-//! the run over iceoryx2 (`dptco_iox`) and runs the protocol's agent loop
+//! the run over iceoryx2 (`dptco_iox`, the default) or zenoh (`dptco_zenoh`, `--transport zenoh
+//! --connect ENDPOINT`) and runs the protocol's agent loop
 //! (`dptco_protocol::drive::AgentDriver`): one stage per clock round, its `varpi` published to
 //! its neighbours, one row of its own `agent-<id>.csv` per tick. Exit codes: 0 on `Stop`, 1 on
 //! a runtime failure, 2 on bad input (a refused output directory or trajectory file included).
 
 use anyhow::{Context, Result};
 use clap::Parser;
+use dptco_cli::transport::{TransportArgs, TransportKind};
 use dptco_cli::{LogFormat, ScenarioArgs};
 use dptco_engine::engine::AgentEngine;
 use dptco_formats::outdir::{Holder, OutDir};
@@ -17,6 +19,7 @@ use dptco_iox::Iceoryx2;
 use dptco_privacy::masks::KeyPair;
 use dptco_protocol::drive::{AgentDriver, Masking, SinkError};
 use dptco_protocol::transport::{LinkOptions, RunConfig, Transport};
+use dptco_zenoh::{Zenoh, ZenohLink};
 use std::path::PathBuf;
 use std::process::ExitCode;
 use std::time::{Duration, Instant};
@@ -40,6 +43,12 @@ struct Cli {
     /// Log format on stderr (`RUST_LOG` sets the level, default `info`).
     #[arg(long, value_enum, default_value_t = LogFormat::Text)]
     log_format: LogFormat,
+    /// The transport and the run key.
+    #[command(flatten)]
+    transport: TransportArgs,
+    /// zenoh: the coordinator's endpoint, e.g. `tcp/192.168.1.10:7447`.
+    #[arg(long, value_name = "ENDPOINT", required_if_eq("transport", "zenoh"))]
+    connect: Option<String>,
 }
 
 fn main() -> ExitCode {
@@ -70,6 +79,8 @@ struct Setup {
     /// Held until the process ends.
     _out: OutDir,
     writer: TrajectoryWriter,
+    /// The zenoh link (run key included), for `--transport zenoh`.
+    zenoh: Option<ZenohLink>,
 }
 
 fn setup(cli: &Cli) -> Result<Setup> {
@@ -79,21 +90,37 @@ fn setup(cli: &Cli) -> Result<Setup> {
         AgentEngine::new(scenario.agent_params(&private)?).map_err(|e| anyhow::anyhow!("{e}"))?;
     let holder = Holder::this_process(format!("agent {}", cli.id), Some(&cli.run));
     let out = OutDir::join(&cli.out, &holder)?;
+    let zenoh = match cli.transport.transport {
+        TransportKind::Iceoryx2 => None,
+        TransportKind::Zenoh => {
+            let endpoint = cli.connect.as_deref().unwrap_or_default();
+            Some(cli.transport.zenoh_link(endpoint, &scenario.spec.runtime)?)
+        }
+    };
     let writer = TrajectoryWriter::create(&cli.out, engine.id(), engine.last_row())?;
     Ok(Setup {
         scenario,
         engine,
         _out: out,
         writer,
+        zenoh,
     })
 }
 
-fn run(cli: &Cli, setup: Setup) -> Result<()> {
+fn run(cli: &Cli, mut setup: Setup) -> Result<()> {
+    match setup.zenoh.take() {
+        None => run_over(&Iceoryx2, cli, setup),
+        Some(link) => run_over(&Zenoh { link }, cli, setup),
+    }
+}
+
+fn run_over<T: Transport>(transport: &T, cli: &Cli, setup: Setup) -> Result<()> {
     let Setup {
         scenario,
         engine,
         _out,
         mut writer,
+        zenoh: _,
     } = setup;
     let spec = &scenario.spec;
     let cfg = RunConfig::from_topology(&cli.run, &scenario.topology, spec.dimension);
@@ -120,11 +147,11 @@ fn run(cli: &Cli, setup: Setup) -> Result<()> {
     } else {
         None
     };
-    let mut port = Iceoryx2
+    let mut port = transport
         .open_agent(&cfg, engine.index(), Instant::now() + connect, &options)
         .context("cannot join the run")?;
     let id = engine.id();
-    tracing::info!(agent = id, neighbours = engine.neighbours().len(), run = %cli.run, masked, "connected");
+    tracing::info!(agent = id, neighbours = engine.neighbours().len(), run = %cli.run, masked, transport = ?cli.transport.transport, "connected");
 
     let mut driver = AgentDriver::new(engine, spec.dimension, stages, tick_wait, masking);
     let outcome = driver.run(&mut port, &mut |row| {

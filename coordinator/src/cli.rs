@@ -1,6 +1,7 @@
 //! Command-line interface of `coordinator`.
 
 use clap::{Args, Parser, Subcommand};
+use dptco_cli::transport::TransportArgs;
 use dptco_cli::{LogFormat, ScenarioArgs};
 use dptco_formats::scenario::ScenarioError;
 use dptco_iox::placement::{Placement, Scheduling};
@@ -49,6 +50,17 @@ pub enum Command {
     /// Draw the figures of a run's output directory (PNG and SVG) and write report.md next
     /// to them, in DIR/report/ (reads every private file).
     Report(ReportArgs),
+    /// Write a new run key for a zenoh run across hosts (64 hexadecimal digits, mode 0600);
+    /// copy it to every host and give it to every process with `--run-key FILE`.
+    Keygen(KeygenArgs),
+}
+
+/// `coordinator keygen`.
+#[derive(Debug, Args)]
+pub struct KeygenArgs {
+    /// The key file to create (an existing file is refused).
+    #[arg(long)]
+    pub out: PathBuf,
 }
 
 /// `coordinator run`.
@@ -63,6 +75,12 @@ pub struct RunArgs {
     /// Output directory for summary.json.
     #[arg(long, default_value = ".")]
     pub out: PathBuf,
+    /// The transport and the run key.
+    #[command(flatten)]
+    pub transport: TransportArgs,
+    /// zenoh: the endpoint to listen on, where the agents connect, e.g. `tcp/0.0.0.0:7447`.
+    #[arg(long, value_name = "ENDPOINT", required_if_eq("transport", "zenoh"))]
+    pub listen: Option<String>,
 }
 
 /// `coordinator launch`.
@@ -102,6 +120,13 @@ pub struct LaunchArgs {
     /// private file is available.
     #[arg(long)]
     pub no_preflight: bool,
+    /// The transport between the processes. With `zenoh` the launcher draws a run key for
+    /// the run and hands it to its processes in their environment.
+    #[command(flatten)]
+    pub transport: TransportArgs,
+    /// zenoh: the endpoint the coordinator listens on (default: a free port on 127.0.0.1).
+    #[arg(long, value_name = "ENDPOINT")]
+    pub listen: Option<String>,
 }
 
 /// `coordinator recording`.
@@ -220,6 +245,8 @@ pub fn exit_code(e: &anyhow::Error) -> u8 {
             || c.downcast_ref::<dptco_formats::topology::TopologyError>()
                 .is_some()
             || c.downcast_ref::<dptco_formats::outdir::OutDirError>()
+                .is_some()
+            || c.downcast_ref::<dptco_zenoh::run_key::RunKeyFileError>()
                 .is_some()
             || bad_run_id(c)
     }) {

@@ -1,18 +1,20 @@
 //! `coordinator run`: the clock process of a multi-process run.
 //!
 //! It reads the public scenario only (never a private file), creates every service of the run
-//! before the agents connect, runs the protocol's clock loop (`dptco_protocol::drive::run_clock`)
-//! over iceoryx2 and writes `summary.json` with the run's public facts (`mode: "processes"`).
+//! (iceoryx2) or opens the hub session (zenoh) before the agents connect, runs the protocol's
+//! clock loop (`dptco_protocol::drive::run_clock`) over that transport and writes `summary.json` with the run's public facts (`mode: "processes"`).
 //! The launcher completes that summary after the run.
 
 use crate::cli::RunArgs;
 use anyhow::{Context, Result};
+use dptco_cli::transport::TransportKind;
 use dptco_engine::clock::Tick;
 use dptco_formats::output::{self, RunRecord};
 use dptco_formats::scenario::Scenario;
 use dptco_iox::Iceoryx2;
-use dptco_protocol::drive::{self, ClockPlan};
+use dptco_protocol::drive::{self, ClockOutcome, ClockPlan};
 use dptco_protocol::transport::{LinkOptions, RunConfig, Transport};
+use dptco_zenoh::Zenoh;
 use std::time::{Duration, Instant};
 
 /// The line `coordinator run` prints on stdout once every service of the run exists.
@@ -42,13 +44,13 @@ pub fn run(args: &RunArgs) -> Result<()> {
     let options = LinkOptions {
         key_exchange: spec.privacy.is_masked(),
     };
-    let mut link = Iceoryx2
-        .create_coordinator(&cfg, &options)
-        .context("cannot create the run's services")?;
-    // Tell a supervising launcher that agents may start now (they only open services).
-    println!("{SERVICES_READY} {}", args.run);
-    std::io::Write::flush(&mut std::io::stdout())?;
-    tracing::info!(run = %args.run, agents = topo.n(), ticks = schedule.len(), stages, t_end = scenario.t_end(), "services created; waiting for agents");
+    let zenoh = match args.transport.transport {
+        TransportKind::Iceoryx2 => None,
+        TransportKind::Zenoh => {
+            let endpoint = args.listen.as_deref().unwrap_or_default();
+            Some(args.transport.zenoh_link(endpoint, &spec.runtime)?)
+        }
+    };
 
     let plan = ClockPlan {
         schedule: &schedule,
@@ -80,7 +82,10 @@ pub fn run(args: &RunArgs) -> Result<()> {
             );
         }
     };
-    let outcome = drive::run_clock(&mut link, &plan, on_tick, |_| {})?;
+    let outcome = match zenoh {
+        None => drive_over(&Iceoryx2, &cfg, &options, &plan, on_tick)?,
+        Some(link) => drive_over(&Zenoh { link }, &cfg, &options, &plan, on_tick)?,
+    };
     let record = RunRecord::new(
         &scenario,
         "processes",
@@ -90,7 +95,6 @@ pub fn run(args: &RunArgs) -> Result<()> {
         outcome.failure.clone(),
     );
     output::write_summary(&args.out, &record)?;
-    drop(link);
     match outcome.failure {
         Some(f) => anyhow::bail!(
             "run stopped at tick {} stage {}: {}",
@@ -109,4 +113,25 @@ pub fn run(args: &RunArgs) -> Result<()> {
             Ok(())
         }
     }
+}
+
+/// Creates the coordinator's end over `transport`, tells a supervising launcher that agents may
+/// start, and runs the clock loop; the end is closed before this returns.
+fn drive_over<T: Transport>(
+    transport: &T,
+    cfg: &RunConfig,
+    options: &LinkOptions,
+    plan: &ClockPlan<'_>,
+    on_tick: impl FnMut(usize, &Tick),
+) -> Result<ClockOutcome> {
+    let mut link = transport
+        .create_coordinator(cfg, options)
+        .context("cannot create the run's services")?;
+    // Agents may start now: they only open what exists.
+    println!("{SERVICES_READY} {}", cfg.run_id);
+    std::io::Write::flush(&mut std::io::stdout())?;
+    tracing::info!(run = %cfg.run_id, agents = cfg.n_agents, ticks = plan.schedule.len(), stages = plan.stages, "services created; waiting for agents");
+    let outcome = drive::run_clock(&mut link, plan, on_tick, |_| {})?;
+    drop(link);
+    Ok(outcome)
 }

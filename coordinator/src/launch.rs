@@ -17,6 +17,7 @@ use crate::cli::LaunchArgs;
 use crate::clock::{PROGRESS, SERVICES_READY};
 use crate::record::RECORDER_ATTACHED;
 use anyhow::{bail, Context, Result};
+use dptco_cli::transport::TransportKind;
 use dptco_cli::LogFormat;
 use dptco_formats::output::{self, RunRecord};
 use dptco_formats::scenario::Scenario;
@@ -50,6 +51,7 @@ pub fn run(args: &LaunchArgs, log_format: LogFormat) -> Result<()> {
     }
     let run_id = args.run.clone().unwrap_or_else(default_run_id);
     validate_run_id(&run_id)?;
+    let network = NetworkRun::prepare(args)?;
     // The processes of the run inherit this process's open-file limit.
     crate::limits::ensure_open_files(&scenario)?;
     let agent_bin = agent_binary()?;
@@ -72,7 +74,13 @@ pub fn run(args: &LaunchArgs, log_format: LogFormat) -> Result<()> {
         .enable_all()
         .build()?;
     let supervised = runtime.block_on(supervise(
-        args, &scenario, &run_id, &agent_bin, &console, log_format,
+        args,
+        &scenario,
+        &run_id,
+        &agent_bin,
+        &console,
+        log_format,
+        network.as_ref(),
     ));
     console.finish();
     // Every process of the run has exited: remove what is left of the run's iceoryx2 domain.
@@ -118,6 +126,58 @@ pub fn run(args: &LaunchArgs, log_format: LogFormat) -> Result<()> {
         println!("outputs: {}", args.out.display());
     }
     Ok(())
+}
+
+/// What a launch over zenoh adds: the hub's endpoint and how the run key reaches the
+/// processes. The launcher itself never opens a zenoh session (zenoh runs its own tokio
+/// runtimes, which may not start inside the launcher's).
+struct NetworkRun {
+    /// Where the coordinator listens.
+    listen: String,
+    /// Where the agents connect.
+    connect: String,
+    /// The run key for the children's environment, when no `--run-key` file was given.
+    key_env: Option<String>,
+}
+
+impl NetworkRun {
+    /// `None` for iceoryx2. Refuses what a zenoh run cannot do.
+    fn prepare(args: &LaunchArgs) -> Result<Option<NetworkRun>> {
+        if args.transport.transport != TransportKind::Zenoh {
+            if args.listen.is_some() {
+                bail!("--listen is for --transport zenoh");
+            }
+            return Ok(None);
+        }
+        if args.record {
+            bail!("--record observes the iceoryx2 services of a run; it is not available with --transport zenoh");
+        }
+        let listen = match &args.listen {
+            Some(endpoint) => endpoint.clone(),
+            None => format!("tcp/127.0.0.1:{}", free_loopback_port()?),
+        };
+        let connect = listen.replace("/0.0.0.0:", "/127.0.0.1:");
+        let key_env = match &args.transport.run_key {
+            // Checked here so that a bad file costs no process.
+            Some(file) => {
+                dptco_zenoh::run_key::read(file)?;
+                None
+            }
+            None => Some(dptco_zenoh::run_key::generate()?.to_hex()),
+        };
+        Ok(Some(NetworkRun {
+            listen,
+            connect,
+            key_env,
+        }))
+    }
+}
+
+/// A TCP port on 127.0.0.1 that was free a moment ago (the operating system's choice).
+fn free_loopback_port() -> Result<u16> {
+    let socket = std::net::TcpListener::bind(("127.0.0.1", 0))
+        .context("cannot find a free port on 127.0.0.1")?;
+    Ok(socket.local_addr()?.port())
 }
 
 fn default_run_id() -> String {
@@ -268,6 +328,8 @@ struct Children {
     scheduling: Scheduling,
     cpus: Vec<usize>,
     started: std::cell::Cell<usize>,
+    /// Environment variables set in every child.
+    env: Vec<(&'static str, String)>,
 }
 
 /// Whether a child takes part in the rounds or only watches them.
@@ -311,6 +373,7 @@ impl Children {
         placement::prepare_command(command.as_std_mut(), &cpus, Some(scheduling))
             .with_context(|| format!("cannot place {label} (cpus {cpus:?}, {scheduling})"))?;
         let mut child = command
+            .envs(self.env.iter().map(|(k, v)| (*k, v.as_str())))
             .args(args)
             .stdin(Stdio::null())
             .stdout(Stdio::piped())
@@ -377,6 +440,7 @@ async fn supervise(
     agent_bin: &Path,
     console: &Console,
     log_format: LogFormat,
+    network: Option<&NetworkRun>,
 ) -> Result<()> {
     // Handlers first: a SIGINT or SIGTERM that arrives while the processes start must stop
     // them, not end this process with the run left behind.
@@ -393,18 +457,27 @@ async fn supervise(
         scheduling: args.scheduling,
         cpus: placement::run_cpus().context("cannot read this process's cpu affinity")?,
         started: std::cell::Cell::new(0),
+        env: network
+            .and_then(|n| n.key_env.clone())
+            .map(|key| (dptco_zenoh::run_key::RUN_KEY_ENV, key))
+            .into_iter()
+            .collect(),
     };
     let out: OsString = args.out.clone().into();
     let common = |extra: Vec<OsString>| {
         let mut a = args.scenario.to_args();
         a.extend(["--run".into(), run_id.into(), "--out".into(), out.clone()]);
         a.extend(log_format.to_args());
+        a.extend(args.transport.to_args());
         a.extend(extra);
         a
     };
     let horizon = (scenario.spec.big_t, scenario.spec.t0);
     let mut coordinator_args: Vec<OsString> = vec!["run".into()];
-    coordinator_args.extend(common(vec![]));
+    coordinator_args.extend(common(match network {
+        Some(n) => vec!["--listen".into(), n.listen.clone().into()],
+        None => vec![],
+    }));
     // Agents start once the coordinator has created every service of the run.
     children
         .spawn_announced(
@@ -436,7 +509,15 @@ async fn supervise(
         children.spawn(
             format!("agent {id}"),
             agent_bin,
-            common(vec!["--id".into(), id.to_string().into()]),
+            common(match network {
+                Some(n) => vec![
+                    "--id".into(),
+                    id.to_string().into(),
+                    "--connect".into(),
+                    n.connect.clone().into(),
+                ],
+                None => vec!["--id".into(), id.to_string().into()],
+            }),
             None,
             Role::Round,
         )?;

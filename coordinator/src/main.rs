@@ -29,6 +29,17 @@ fn summarize(args: &cli::SummarizeArgs) -> anyhow::Result<()> {
     Ok(())
 }
 
+fn keygen(args: &cli::KeygenArgs) -> anyhow::Result<()> {
+    let key = dptco_zenoh::run_key::generate()?;
+    dptco_zenoh::run_key::write(&args.out, &key)?;
+    println!(
+        "wrote a run key to {}: copy it to every host of the run and pass --run-key {} to each process",
+        args.out.display(),
+        args.out.display()
+    );
+    Ok(())
+}
+
 fn main() -> ExitCode {
     let cli = cli::Cli::parse();
     cli.log_format.init();
@@ -43,6 +54,7 @@ fn main() -> ExitCode {
         cli::Command::Recording(args) => record::tables(&args),
         cli::Command::Observe(args) => observe::run(&args),
         cli::Command::Report(args) => report::run(&args),
+        cli::Command::Keygen(args) => keygen(&args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

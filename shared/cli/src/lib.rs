@@ -1,6 +1,8 @@
 //! Command-line flags shared by every binary that loads a scenario (`coordinator run`,
 //! `launch`, `simulate` and `agent`), so that all processes of a run see the same scenario.
 
+pub mod transport;
+
 use clap::{Args, ValueEnum};
 use dptco_engine::clock::Spacing;
 use dptco_engine::generator::Scheme;
@@ -139,6 +141,11 @@ impl ScenarioArgs {
     }
 }
 
+/// The log filter without `RUST_LOG`: `info`, except zenoh's own chatter (session ids,
+/// listening addresses), which only shows at `warn`.
+pub const DEFAULT_FILTER: &str =
+    "info,zenoh=warn,zenoh_transport=warn,zenoh_link_tcp=warn,zenoh_config=warn,zenoh_util=warn";
+
 /// Log output format on stderr.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
 pub enum LogFormat {
@@ -149,10 +156,10 @@ pub enum LogFormat {
 }
 
 impl LogFormat {
-    /// Start `tracing` on stderr in this format; `RUST_LOG` sets the filter (default `info`).
+    /// Start `tracing` on stderr in this format; `RUST_LOG` sets the filter (default [`DEFAULT_FILTER`]).
     pub fn init(self) {
         let filter = tracing_subscriber::EnvFilter::try_from_default_env()
-            .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info"));
+            .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new(DEFAULT_FILTER));
         let builder = tracing_subscriber::fmt()
             .with_env_filter(filter)
             .with_writer(std::io::stderr);

@@ -239,6 +239,15 @@ pub struct RuntimeSpec {
     /// How long the coordinator waits for all agents to finish one stage.
     #[serde(default = "default_stage_ms")]
     pub stage_timeout_ms: u64,
+    /// Over zenoh: the lease of every session's links. A peer that sends nothing for this
+    /// long (a hung process, a host cut off) is declared gone; a closed connection is seen at
+    /// once.
+    #[serde(default = "default_lease_ms")]
+    pub zenoh_lease_ms: u64,
+}
+
+fn default_lease_ms() -> u64 {
+    2_000
 }
 
 fn default_connect_ms() -> u64 {
@@ -254,6 +263,7 @@ impl Default for RuntimeSpec {
         RuntimeSpec {
             connect_timeout_ms: default_connect_ms(),
             stage_timeout_ms: default_stage_ms(),
+            zenoh_lease_ms: default_lease_ms(),
         }
     }
 }
@@ -843,6 +853,16 @@ fn validate_public(file: &Path, s: &PublicSpec) -> Result<(), ScenarioError> {
             file,
             "runtime.stage_timeout_ms",
             "deadlines must be positive",
+        ));
+    }
+    if !(100..=600_000).contains(&s.runtime.zenoh_lease_ms) {
+        return Err(invalid(
+            file,
+            "runtime.zenoh_lease_ms",
+            format!(
+                "must be 100 to 600000 milliseconds, got {}",
+                s.runtime.zenoh_lease_ms
+            ),
         ));
     }
     Ok(())

@@ -50,6 +50,11 @@ impl ClockPlan<'_> {
             RoundError::Dead { agent } => {
                 format!("agent {} died (its process is gone)", self.id_of(*agent))
             }
+            RoundError::Lost { agent } => format!(
+                "agent {} left the run: its session closed or its lease expired (the process \
+                 died or hung, or its host is unreachable)",
+                self.id_of(*agent)
+            ),
             RoundError::Timeout { agents } => {
                 let ids: Vec<String> = agents.iter().map(|a| self.id_of(*a).to_string()).collect();
                 format!("agent {} missed the stage deadline", ids.join(", "))

@@ -141,6 +141,13 @@ pub enum RoundError<E> {
         /// Agent index.
         agent: usize,
     },
+    /// The agent left the run before reporting: over a network, its session closed or its
+    /// lease expired, so its process died or hung, or its host became unreachable.
+    #[error("agent {agent} left the run")]
+    Lost {
+        /// Agent index.
+        agent: usize,
+    },
     /// The deadline passed before these agents reported.
     #[error("timed out waiting for agents {agents:?}")]
     Timeout {
@@ -164,7 +171,9 @@ impl<E> RoundError<E> {
     /// The agent index the error names first, if any.
     pub fn agent(&self) -> Option<usize> {
         match self {
-            RoundError::Dead { agent } | RoundError::Reported { agent, .. } => Some(*agent),
+            RoundError::Dead { agent }
+            | RoundError::Lost { agent }
+            | RoundError::Reported { agent, .. } => Some(*agent),
             RoundError::Timeout { agents } => agents.first().copied(),
             RoundError::Transport(_) => None,
         }

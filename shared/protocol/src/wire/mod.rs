@@ -16,12 +16,18 @@
 //! tags, agent indices, message kinds and status codes. No type has room for objective data
 //! (cost parameters, gradients, local constraints); keep it that way, it is a privacy
 //! requirement.
+//!
+//! Between hosts the same types travel inside an [`envelope`]: an explicit, versioned postcard
+//! encoding, never a native memory layout.
+
+pub mod envelope;
 
 use crate::tag::Tag;
 use dptco_engine::clock::Tick;
 use dptco_engine::engine::EngineError;
 use iceoryx2_bb_derive_macros::ZeroCopySend;
 use iceoryx2_bb_elementary_traits::zero_copy_send::ZeroCopySend;
+use serde::{Deserialize, Serialize};
 
 /// What a [`WireTick`] asks the agents to do, stored in [`WireTick::kind`].
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
@@ -56,7 +62,7 @@ impl TickKind {
 /// The tick covers the time interval `[t, t_next]`; `s` is the natural-clock value at `t`, `h`
 /// the step in `s` over the tick and `mu` the value `mu(t)`. Round `(k, stage)` is the tag that
 /// agents use for the estimates they read during this tick.
-#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
+#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend, Serialize, Deserialize)]
 #[repr(C)]
 #[type_name("dptco.wire.Tick.v1")]
 pub struct WireTick {
@@ -139,7 +145,9 @@ impl WireTick {
 ///
 /// The payload that follows is the sender's `varpi` of the run's dimension, valid for round
 /// `(k, stage)`.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Default, ZeroCopySend)]
+#[derive(
+    Debug, Clone, Copy, PartialEq, Eq, Hash, Default, ZeroCopySend, Serialize, Deserialize,
+)]
 #[repr(C)]
 #[type_name("dptco.wire.EstimateHeader.v1")]
 pub struct EstimateHeader {
@@ -183,7 +191,9 @@ impl DoneKind {
 }
 
 /// Message from an agent to the coordinator: a round finished, or a start-up step.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Default, ZeroCopySend)]
+#[derive(
+    Debug, Clone, Copy, PartialEq, Eq, Hash, Default, ZeroCopySend, Serialize, Deserialize,
+)]
 #[repr(C)]
 #[type_name("dptco.wire.Done.v1")]
 pub struct Done {
@@ -208,6 +218,9 @@ impl Done {
     pub const STATUS_TRACKING: u32 = 2;
     /// Status of a round that failed otherwise.
     pub const STATUS_ERROR: u32 = 3;
+    /// Status of a round the agent could not carry out because its transport failed: a sample
+    /// it could not authenticate or decode, or a neighbour's estimate that never came.
+    pub const STATUS_TRANSPORT: u32 = 4;
 
     /// The status code an agent reports for an engine failure.
     pub fn status_of(e: &EngineError) -> u32 {
@@ -224,6 +237,7 @@ impl Done {
             Self::STATUS_OK => "success",
             Self::STATUS_NON_FINITE => "a non-finite state",
             Self::STATUS_TRACKING => "a local integration failure",
+            Self::STATUS_TRANSPORT => "a transport failure",
             _ => "an error",
         }
     }
@@ -242,7 +256,9 @@ impl Done {
 /// An agent's X25519 public key (masked privacy mode only), sent once on its own key service
 /// after the start-up barrier and before the agent announces itself ready. A public key reveals
 /// nothing about the agent's objective or its secret key.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Default, ZeroCopySend)]
+#[derive(
+    Debug, Clone, Copy, PartialEq, Eq, Hash, Default, ZeroCopySend, Serialize, Deserialize,
+)]
 #[repr(C)]
 #[type_name("dptco.wire.PublicKey.v1")]
 pub struct PublicKey {

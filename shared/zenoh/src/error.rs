@@ -1,0 +1,118 @@
+//! [`ZenohError`]: every way the zenoh transport fails, each naming the endpoint, key
+//! expression or peer concerned.
+
+use dptco_protocol::neighbours::Missing;
+use dptco_protocol::transport::ConfigError;
+use dptco_protocol::wire::envelope::EnvelopeError;
+use thiserror::Error;
+
+/// A failure of the zenoh transport.
+#[derive(Debug, Error)]
+pub enum ZenohError {
+    /// The run's shape is invalid.
+    #[error(transparent)]
+    Config(#[from] ConfigError),
+    /// A zenoh option could not be set (an endpoint that does not parse, say).
+    #[error("invalid zenoh setting {setting} = {value}: {reason}")]
+    Setting {
+        /// The setting's path in zenoh's configuration.
+        setting: &'static str,
+        /// The value given.
+        value: String,
+        /// zenoh's reason.
+        reason: String,
+    },
+    /// The session could not be opened: nothing listens at the endpoint, or the port to listen
+    /// on is taken.
+    #[error("cannot {action} {endpoint}: {reason}")]
+    Open {
+        /// `"listen on"` or `"connect to"`.
+        action: &'static str,
+        /// The endpoint.
+        endpoint: String,
+        /// zenoh's reason.
+        reason: String,
+    },
+    /// A publisher, subscriber or token could not be declared.
+    #[error("cannot declare {what} on {key}: {reason}")]
+    Declare {
+        /// What was declared.
+        what: &'static str,
+        /// The key expression.
+        key: String,
+        /// zenoh's reason.
+        reason: String,
+    },
+    /// A message could not be sent.
+    #[error("cannot publish on {key}: {reason}")]
+    Send {
+        /// The key expression.
+        key: String,
+        /// zenoh's reason.
+        reason: String,
+    },
+    /// A sample did not open: another wire version, a sender without the run key, or not a
+    /// message of this protocol at all.
+    #[error("a sample on {key} was refused: {source}")]
+    Envelope {
+        /// The key expression it arrived on.
+        key: String,
+        /// Why it was refused.
+        source: EnvelopeError,
+    },
+    /// An authenticated sample whose contents do not fit the run.
+    #[error("bad sample on {key}: {reason}")]
+    BadSample {
+        /// The key expression it arrived on.
+        key: String,
+        /// What is wrong.
+        reason: String,
+    },
+    /// The coordinator aborted the run.
+    #[error("run {run:?} was aborted by the coordinator (after tick {k})")]
+    Aborted {
+        /// Run id.
+        run: String,
+        /// Last tick the coordinator reported.
+        k: u64,
+    },
+    /// The coordinator left the run: its session closed or its lease expired.
+    #[error(
+        "the coordinator of run {run:?} left: its session closed or its lease expired (the \
+         coordinator died or hung, or its host is unreachable)"
+    )]
+    CoordinatorGone {
+        /// Run id.
+        run: String,
+    },
+    /// A wait ran out of time.
+    #[error("timed out waiting for {what}")]
+    Timeout {
+        /// What was awaited.
+        what: String,
+    },
+    /// A neighbour's estimate or key did not come in time.
+    #[error(transparent)]
+    Missing(#[from] Missing),
+    /// The session stopped delivering (it was closed).
+    #[error("the zenoh session of run {run:?} closed")]
+    Closed {
+        /// Run id.
+        run: String,
+    },
+    /// A call that does not fit the run (a wrong length, a key exchange in a run without one).
+    #[error("{0}")]
+    InvalidArgument(String),
+}
+
+impl ZenohError {
+    /// The error of a zenoh call that failed while declaring `what` on `key`.
+    pub(crate) fn declare(what: &'static str, key: &str) -> impl FnOnce(zenoh::Error) -> Self {
+        let key = key.to_owned();
+        move |e| ZenohError::Declare {
+            what,
+            key,
+            reason: e.to_string(),
+        }
+    }
+}
