@@ -4,6 +4,10 @@
 //! The binaries are built by `scripts/test.sh` (`cargo build --release --bins`) before the
 //! tests run; the tests use them from the same target directory as themselves.
 
+pub mod procs;
+
+pub use procs::{agent_pid, coordinator_pid, launch_command, Proc, RunGuard};
+
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Output, Stdio};
 use std::sync::atomic::{AtomicUsize, Ordering};

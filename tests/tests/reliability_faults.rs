@@ -21,11 +21,9 @@ use dptco_tests::*;
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::prelude::*;
 use serde_json::Value;
-use std::io::Read;
 use std::path::{Path, PathBuf};
-use std::process::{Child, Command, ExitStatus, Stdio};
-use std::sync::{Arc, Mutex, MutexGuard};
-use std::thread::JoinHandle;
+use std::process::Command;
+use std::sync::{Mutex, MutexGuard};
 use std::time::{Duration, Instant};
 
 /// The liveness deadline of the issue.
@@ -38,142 +36,6 @@ static SERIAL: Mutex<()> = Mutex::new(());
 /// One test at a time: the liveness deadlines should not depend on what else runs.
 fn serial() -> MutexGuard<'static, ()> {
     SERIAL.lock().unwrap_or_else(|e| e.into_inner())
-}
-
-/// A child process whose stdout and stderr are collected by threads, so that it never blocks
-/// on a full pipe. Killed on drop if still running.
-struct Proc {
-    child: Child,
-    stdout: Arc<Mutex<String>>,
-    stderr: Arc<Mutex<String>>,
-    readers: Vec<JoinHandle<()>>,
-    status: Option<ExitStatus>,
-}
-
-fn collect(stream: impl Read + Send + 'static, into: Arc<Mutex<String>>) -> JoinHandle<()> {
-    std::thread::spawn(move || {
-        let mut stream = stream;
-        let mut buf = [0u8; 8192];
-        while let Ok(n) = stream.read(&mut buf) {
-            if n == 0 {
-                break;
-            }
-            into.lock()
-                .unwrap()
-                .push_str(&String::from_utf8_lossy(&buf[..n]));
-        }
-    })
-}
-
-impl Proc {
-    fn spawn(mut command: Command) -> Proc {
-        let mut child = command
-            .stdin(Stdio::null())
-            .stdout(Stdio::piped())
-            .stderr(Stdio::piped())
-            .spawn()
-            .expect("start a process");
-        let (stdout, stderr) = Default::default();
-        let readers = vec![
-            collect(child.stdout.take().unwrap(), Arc::clone(&stdout)),
-            collect(child.stderr.take().unwrap(), Arc::clone(&stderr)),
-        ];
-        Proc {
-            child,
-            stdout,
-            stderr,
-            readers,
-            status: None,
-        }
-    }
-
-    fn pid(&self) -> i32 {
-        self.child.id() as i32
-    }
-
-    fn stdout(&self) -> String {
-        self.stdout.lock().unwrap().clone()
-    }
-
-    fn stderr(&self) -> String {
-        self.stderr.lock().unwrap().clone()
-    }
-
-    /// The exit status if the process exits within `limit`.
-    fn wait_for(&mut self, limit: Duration) -> Option<ExitStatus> {
-        let end = Instant::now() + limit;
-        loop {
-            if let Some(s) = self.child.try_wait().expect("wait") {
-                self.status = Some(s);
-                return Some(s);
-            }
-            if Instant::now() >= end {
-                return None;
-            }
-            std::thread::sleep(Duration::from_millis(5));
-        }
-    }
-
-    /// Waits for the exit (at most `limit`, then panics) and for the pipes to close.
-    fn finish(&mut self, limit: Duration, what: &str) -> (ExitStatus, String) {
-        let Some(status) = self.wait_for(limit) else {
-            panic!("{what} still running after {limit:?}: {}", self.stderr());
-        };
-        for r in self.readers.drain(..) {
-            let _ = r.join();
-        }
-        (status, self.stderr())
-    }
-}
-
-impl Drop for Proc {
-    fn drop(&mut self) {
-        if self.status.is_none() && matches!(self.child.try_wait(), Ok(None)) {
-            let _ = self.child.kill();
-            let _ = self.child.wait();
-        }
-    }
-}
-
-/// Ends, on drop, every process still alive of a run started by this test (a failed assertion
-/// must not leave processes behind), by pid, and cleans the run's shared memory.
-struct RunGuard(String);
-
-impl Drop for RunGuard {
-    fn drop(&mut self) {
-        for pid in run_pids(&self.0) {
-            try_signal(pid, libc::SIGKILL);
-        }
-        wait_until(Duration::from_secs(5), || run_pids(&self.0).is_empty());
-        let _ = dptco_iox::cleanup_run(&self.0);
-    }
-}
-
-fn launch_command(scenario: &Path, out: &Path, run: &str, extra: &[&str]) -> Command {
-    let mut command = Command::new(bin("coordinator"));
-    command
-        .arg("launch")
-        .arg("--scenario")
-        .arg(scenario)
-        .arg("--out")
-        .arg(out)
-        .args(["--run", run, "--quiet"])
-        .args(extra);
-    command
-}
-
-/// The pid of agent `id` of a run.
-fn agent_pid(run: &str, id: u32) -> i32 {
-    let pids = pids_with(&["--id", &id.to_string(), "--run", run]);
-    assert_eq!(pids.len(), 1, "exactly one process of agent {id}: {pids:?}");
-    pids[0]
-}
-
-/// The pid of the coordinator (`coordinator run`) of a run.
-fn coordinator_pid(run: &str) -> i32 {
-    let pids = pids_with(&["run", "--run", run]);
-    assert_eq!(pids.len(), 1, "exactly one coordinator process: {pids:?}");
-    pids[0]
 }
 
 /// The agent ids of the shipped six-agent scenarios.
