@@ -21,6 +21,28 @@ pub fn complete_summary(scenario: &Scenario, out: &Path) -> Result<Summary> {
     Ok(summary)
 }
 
+/// Ids of the agents whose private files are not in the scenario directory here.
+pub fn missing_private_files(scenario: &Scenario) -> Vec<u32> {
+    scenario
+        .topology
+        .agents()
+        .iter()
+        .copied()
+        .filter(|&id| !scenario.private_file(id).exists())
+        .collect()
+}
+
+/// Where some private files are missing (a host that holds only its own agents' files):
+/// records which ones in `out/summary.json` and leaves the centralised fields out. Never
+/// fails for the missing files themselves.
+pub fn record_missing(out: &Path, missing: &[u32]) -> Result<RunRecord> {
+    let path = out.join(output::SUMMARY_FILE);
+    let mut record = RunRecord::read(&path)?;
+    record.private_files_missing = missing.to_vec();
+    output::write_summary(out, &record)?;
+    Ok(record)
+}
+
 /// The short results table printed after a run.
 pub fn table(summary: &Summary) -> String {
     let mut s = String::new();

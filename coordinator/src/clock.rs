@@ -86,13 +86,20 @@ pub fn run(args: &RunArgs) -> Result<()> {
         None => drive_over(&Iceoryx2, &cfg, &options, &plan, on_tick)?,
         Some(link) => drive_over(&Zenoh { link }, &cfg, &options, &plan, on_tick)?,
     };
-    let record = RunRecord::new(
+    let mut record = RunRecord::new(
         &scenario,
         "processes",
         outcome.ticks,
         outcome.rounds,
         outcome.wall_seconds,
         outcome.failure.clone(),
+    );
+    record.transport = Some(
+        match args.transport.transport {
+            TransportKind::Iceoryx2 => "iceoryx2",
+            TransportKind::Zenoh => "zenoh",
+        }
+        .to_owned(),
     );
     output::write_summary(&args.out, &record)?;
     match outcome.failure {

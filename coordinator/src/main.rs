@@ -24,6 +24,14 @@ fn summarize(args: &cli::SummarizeArgs) -> anyhow::Result<()> {
         &args.scenario.overrides(),
     )?;
     let _out = output_dir::claim_to_read(&args.out, "coordinator summarize")?;
+    let missing = analysis::missing_private_files(&scenario);
+    if !missing.is_empty() {
+        analysis::record_missing(&args.out, &missing)?;
+        println!(
+            "the private files of agents {missing:?} are not here: summary.json records them as missing and holds no centralised result (z*, errors); summarize where every private file is"
+        );
+        return Ok(());
+    }
     let summary = analysis::complete_summary(&scenario, &args.out)?;
     print!("{}", analysis::table(&summary));
     Ok(())

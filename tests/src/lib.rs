@@ -4,6 +4,7 @@
 //! The binaries are built by `scripts/test.sh` (`cargo build --release --bins`) before the
 //! tests run; the tests use them from the same target directory as themselves.
 
+pub mod netns;
 pub mod procs;
 
 pub use procs::{agent_pid, coordinator_pid, launch_command, Proc, RunGuard};

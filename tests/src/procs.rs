@@ -145,4 +145,3 @@ pub fn coordinator_pid(run: &str) -> i32 {
     assert_eq!(pids.len(), 1, "exactly one coordinator process: {pids:?}");
     pids[0]
 }
-

@@ -142,9 +142,9 @@ impl ScenarioArgs {
 }
 
 /// The log filter without `RUST_LOG`: `info`, except zenoh's own chatter (session ids,
-/// listening addresses), which only shows at `warn`.
+/// listening addresses), and its warnings, which the error that follows them repeats; only its errors show.
 pub const DEFAULT_FILTER: &str =
-    "info,zenoh=warn,zenoh_transport=warn,zenoh_link_tcp=warn,zenoh_config=warn,zenoh_util=warn";
+    "info,zenoh=error,zenoh_transport=error,zenoh_link_tcp=error,zenoh_config=error,zenoh_util=error";
 
 /// Log output format on stderr.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]

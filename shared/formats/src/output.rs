@@ -453,6 +453,13 @@ pub struct RunRecord {
     /// The public scenario fields in effect for the run, command-line overrides applied.
     #[serde(default)]
     pub scenario_spec: Option<PublicSpec>,
+    /// The transport between the processes (`"iceoryx2"` or `"zenoh"`; absent in-process).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub transport: Option<String>,
+    /// Ids of the agents whose private files were not where the summary was made: the
+    /// centralised fields (`z_star`, errors) are then left out.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub private_files_missing: Vec<u32>,
 }
 
 impl RunRecord {
@@ -484,6 +491,8 @@ impl RunRecord {
             scenario_dir: Some(absolute(&scenario.dir)),
             topology_file: Some(absolute(&scenario.topology_file)),
             scenario_spec: Some(scenario.spec.clone()),
+            transport: None,
+            private_files_missing: Vec::new(),
         }
     }
 

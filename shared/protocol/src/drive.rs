@@ -110,9 +110,18 @@ pub fn run_clock<P: CoordinatorPort>(
 ) -> Result<ClockOutcome, ClockError<P::Error>> {
     if let Err(e) = port.wait_all_ready(Instant::now() + plan.connect_timeout) {
         let _ = port.abort();
-        return Err(ClockError::NotReady {
-            message: plan.describe(&e),
-        });
+        let message = match &e {
+            RoundError::Timeout { agents } => {
+                let ids: Vec<String> = agents.iter().map(|a| plan.id_of(*a).to_string()).collect();
+                format!(
+                    "agent {} did not connect and report ready within the connect timeout ({} ms)",
+                    ids.join(", "),
+                    plan.connect_timeout.as_millis()
+                )
+            }
+            _ => plan.describe(&e),
+        };
+        return Err(ClockError::NotReady { message });
     }
     tracing::info!("all agents connected");
     let started = Instant::now();
@@ -175,7 +184,7 @@ pub type SinkError = Box<dyn std::error::Error + Send + Sync + 'static>;
 #[derive(Debug, Error)]
 pub enum AgentError<E: std::error::Error + 'static> {
     /// The transport failed while the agent was doing `during`.
-    #[error("{during}: {source}")]
+    #[error("{during}")]
     Transport {
         /// What the agent was doing.
         during: &'static str,

@@ -265,9 +265,9 @@ impl ZenohAgent {
             Incoming::Sample { feed, key, bytes } => (feed, key, bytes),
         };
         let message =
-            open(&self.link.run_key, &key, &bytes).map_err(|source| ZenohError::Envelope {
+            open(&self.link.run_key, &key, &bytes).map_err(|refusal| ZenohError::Envelope {
                 key: key.clone(),
-                source,
+                refusal,
             })?;
         let bad = |reason: String| ZenohError::BadSample {
             key: key.clone(),

@@ -138,10 +138,10 @@ impl ZenohCoordinator {
         if agent >= self.cfg.n_agents {
             return Err(bad(format!("report key of unknown agent {agent}")));
         }
-        let message = open(&self.link.run_key, key, bytes).map_err(|source| {
+        let message = open(&self.link.run_key, key, bytes).map_err(|refusal| {
             RoundError::Transport(ZenohError::Envelope {
                 key: key.to_owned(),
-                source,
+                refusal,
             })
         })?;
         let NetMessage::Done(done) = message else {

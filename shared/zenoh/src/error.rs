@@ -53,12 +53,12 @@ pub enum ZenohError {
     },
     /// A sample did not open: another wire version, a sender without the run key, or not a
     /// message of this protocol at all.
-    #[error("a sample on {key} was refused: {source}")]
+    #[error("a sample on {key} was refused: {refusal}")]
     Envelope {
         /// The key expression it arrived on.
         key: String,
         /// Why it was refused.
-        source: EnvelopeError,
+        refusal: EnvelopeError,
     },
     /// An authenticated sample whose contents do not fit the run.
     #[error("bad sample on {key}: {reason}")]
@@ -105,6 +105,15 @@ pub enum ZenohError {
     InvalidArgument(String),
 }
 
+/// zenoh's message for `e`, without the source location zenoh appends (`... at FILE.rs:LINE.`).
+pub(crate) fn reason(e: &zenoh::Error) -> String {
+    let text = e.to_string();
+    match text.rfind(" at ") {
+        Some(i) if text[i..].contains(".rs:") => text[..i].trim_end_matches('.').to_owned(),
+        _ => text,
+    }
+}
+
 impl ZenohError {
     /// The error of a zenoh call that failed while declaring `what` on `key`.
     pub(crate) fn declare(what: &'static str, key: &str) -> impl FnOnce(zenoh::Error) -> Self {
@@ -112,7 +121,23 @@ impl ZenohError {
         move |e| ZenohError::Declare {
             what,
             key,
-            reason: e.to_string(),
+            reason: reason(&e),
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    #[test]
+    fn source_locations_are_cut_from_zenoh_messages() {
+        let e: zenoh::Error =
+            "Unable to connect to any of [x]. Timeout! at src/net/runtime/orchestrator.rs:388."
+                .into();
+        assert_eq!(
+            super::reason(&e),
+            "Unable to connect to any of [x]. Timeout!"
+        );
+        let plain: zenoh::Error = "address in use".into();
+        assert_eq!(super::reason(&plain), "address in use");
     }
 }

@@ -8,7 +8,7 @@
 //! [`Inbox`] in arrival order, so the protocol waits on one channel with one deadline and
 //! never polls.
 
-use crate::error::ZenohError;
+use crate::error::{reason, ZenohError};
 use dptco_protocol::wire::envelope::{seal_version, NetMessage, RunKey};
 use std::sync::mpsc::{self, Receiver, RecvTimeoutError, Sender};
 use std::time::{Duration, Instant};
@@ -16,6 +16,9 @@ use zenoh::pubsub::{Publisher, Subscriber};
 use zenoh::qos::{CongestionControl, Priority};
 use zenoh::sample::SampleKind;
 use zenoh::{Config, Session, Wait};
+
+/// How long the hub tries to listen on its endpoint before it gives up.
+const LISTEN_TIMEOUT_MS: u64 = 1000;
 
 /// Which end of the star a session is.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -45,7 +48,7 @@ fn set(config: &mut Config, setting: &'static str, value: String) -> Result<(), 
         .map_err(|e| ZenohError::Setting {
             setting,
             value,
-            reason: e.to_string(),
+            reason: reason(&e),
         })
 }
 
@@ -63,7 +66,12 @@ pub fn config_of(spec: &SessionSpec<'_>) -> Result<Config, ZenohError> {
             set(&mut config, "mode", "\"router\"".into())?;
             set(&mut config, "listen/endpoints", format!("[{endpoint}]"))?;
             set(&mut config, "listen/exit_on_failure", "true".into())?;
-            set(&mut config, "listen/timeout_ms", timeout_ms)?;
+            // A port that is taken stays taken: fail at once instead of retrying.
+            set(
+                &mut config,
+                "listen/timeout_ms",
+                LISTEN_TIMEOUT_MS.to_string(),
+            )?;
             set(&mut config, "connect/endpoints", "[]".into())?;
         }
         Role::Member => {
@@ -109,14 +117,40 @@ fn serde_json_string(text: &str) -> String {
 /// zenoh runs its own.
 pub fn open_session(spec: &SessionSpec<'_>) -> Result<Session, ZenohError> {
     let config = config_of(spec)?;
+    if spec.role == Role::Hub {
+        probe_listen(spec.endpoint)?;
+    }
     zenoh::open(config).wait().map_err(|e| ZenohError::Open {
         action: match spec.role {
             Role::Hub => "listen on",
             Role::Member => "connect to",
         },
         endpoint: spec.endpoint.to_owned(),
-        reason: e.to_string(),
+        reason: reason(&e),
     })
+}
+
+/// Fails with the operating system's reason if a TCP endpoint's address cannot be bound now
+/// (a port in use, an address not of this host): zenoh itself only reports that its listen
+/// deadline elapsed. Endpoints that are not `tcp/HOST:PORT` are left to zenoh.
+fn probe_listen(endpoint: &str) -> Result<(), ZenohError> {
+    let Some(address) = endpoint.strip_prefix("tcp/") else {
+        return Ok(());
+    };
+    let address = address.split(['#', '?']).next().unwrap_or(address);
+    let Ok(addrs) = std::net::ToSocketAddrs::to_socket_addrs(address) else {
+        return Ok(());
+    };
+    for addr in addrs {
+        if let Err(e) = std::net::TcpListener::bind(addr) {
+            return Err(ZenohError::Open {
+                action: "listen on",
+                endpoint: endpoint.to_owned(),
+                reason: e.to_string(),
+            });
+        }
+    }
+    Ok(())
 }
 
 /// Where a sample came from: which of the process's subscriptions delivered it.
@@ -269,7 +303,7 @@ impl Outlet {
             .wait()
             .map_err(|e| ZenohError::Send {
                 key: self.key.clone(),
-                reason: e.to_string(),
+                reason: reason(&e),
             })
     }
 }
@@ -285,6 +319,16 @@ mod tests {
             "\"tcp/127.0.0.1:7447\""
         );
         assert_eq!(serde_json_string("a\"b\\c"), "\"a\\\"b\\\\c\"");
+    }
+
+    #[test]
+    fn a_taken_port_is_named_with_the_system_reason() {
+        let taken = std::net::TcpListener::bind("127.0.0.1:0").unwrap();
+        let endpoint = format!("tcp/{}", taken.local_addr().unwrap());
+        let err = probe_listen(&endpoint).unwrap_err().to_string();
+        assert!(err.contains(&endpoint) && err.contains("in use"), "{err}");
+        drop(taken);
+        probe_listen("udp/127.0.0.1:1").unwrap();
     }
 
     #[test]
