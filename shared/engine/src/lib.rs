@@ -1,7 +1,7 @@
 //! dptco engine: the mathematics of distributed prescribed-time convex optimization (DPTCO).
 //!
 //! Pure state updates, no I/O, no IPC, no randomness: gains and the natural clock
-//! ([`gains`], [`clock`]), objectives ([`objective`]), the distributed generator
+//! ([`gains`], [`clock`]), objectives ([`objective`], the data families' samples in [`data_fit`]), the distributed generator
 //! ([`generator`]), plants and controllers ([`plant`], [`controller`]), the local tracking loop
 //! and its stiff integrator ([`tracking`], [`stiff`]), one agent's whole state ([`engine`]) and
 //! the centralised solver used to judge runs ([`solver`]). Every input arrives as a plain
@@ -11,6 +11,7 @@
 
 pub mod clock;
 pub mod controller;
+pub mod data_fit;
 pub mod engine;
 pub mod gains;
 pub mod generator;

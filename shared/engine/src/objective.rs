@@ -3,7 +3,12 @@
 //! Each family is strongly convex by construction once its matrices are checked positive
 //! definite ([`Objective::validate`]). The data here is private to its agent: it never leaves
 //! the agent process except through `grad f_i` inside the agent's own generator update.
+//!
+//! The formula families are written in the private file itself; the data families
+//! (`least-squares`, `logistic`) hold the agent's samples ([`DataFit`]), which the file layer
+//! reads from the data file that the private file names.
 
+use crate::data_fit::DataFit;
 use nalgebra::{DMatrix, DVector};
 use serde::{Deserialize, Serialize};
 
@@ -46,6 +51,14 @@ pub enum Objective {
         #[serde(default)]
         delta: f64,
     },
+    /// `1/2 ||X z - y||^2 + lambda/2 ||z||^2` on the agent's samples. Not written in TOML:
+    /// the file layer builds it from the data file a private file names.
+    #[serde(skip)]
+    LeastSquares(DataFit),
+    /// `sum_k log(1 + exp(-l_k x_k' z)) + lambda/2 ||z||^2` with labels in `{-1, 1}`. Not
+    /// written in TOML, like [`Objective::LeastSquares`].
+    #[serde(skip)]
+    Logistic(DataFit),
 }
 
 /// What is wrong with an objective: the field and the problem.
@@ -191,6 +204,8 @@ impl Objective {
                 }
                 Ok(())
             }
+            Objective::LeastSquares(fit) => fit.validate_least_squares(m).map_err(data_problem),
+            Objective::Logistic(fit) => fit.validate_logistic(m).map_err(data_problem),
         }
     }
 
@@ -200,6 +215,7 @@ impl Objective {
             Objective::Quadratic { b, .. } => b.len(),
             Objective::Formation { offset, .. } => offset.len(),
             Objective::ExpQuadratic { zd1, .. } => zd1.len(),
+            Objective::LeastSquares(fit) | Objective::Logistic(fit) => fit.dim(),
         }
     }
 
@@ -245,6 +261,8 @@ impl Objective {
                 let d1: Vec<f64> = z.iter().zip(zd1).map(|(z, c)| z - c).collect();
                 quad_form(p, &d2).exp() + quad_form(q, &d1) + delta
             }
+            Objective::LeastSquares(fit) => fit.least_squares_value(z),
+            Objective::Logistic(fit) => fit.logistic_value(z),
         }
     }
 
@@ -276,6 +294,8 @@ impl Objective {
                 add_mat_vec(p, &d2, 2.0 * e, out);
                 add_mat_vec(q, &d1, 2.0, out);
             }
+            Objective::LeastSquares(fit) => fit.least_squares_gradient(z, out),
+            Objective::Logistic(fit) => fit.logistic_gradient(z, out),
         }
     }
 
@@ -294,6 +314,8 @@ impl Objective {
                 let pd = &pm * &d2;
                 (&pm * 2.0 + &pd * pd.transpose() * 4.0) * e + matrix(q) * 2.0
             }
+            Objective::LeastSquares(fit) => fit.least_squares_hessian(),
+            Objective::Logistic(fit) => fit.logistic_hessian(z),
         }
     }
 
@@ -310,12 +332,14 @@ impl Objective {
                 2.0 * (check_spd("p", p, m).map(|e| e.0).unwrap_or(0.0)
                     + check_spd("q", q, m).map(|e| e.0).unwrap_or(0.0))
             }
+            Objective::LeastSquares(fit) => fit.least_squares_rho(),
+            Objective::Logistic(fit) => fit.logistic_rho(),
         }
     }
 
     /// The Lipschitz constant `varrho_c` of the gradient over the ball of `radius` around
-    /// `centre` (exact for quadratic families; sampled Hessian norms otherwise, since the
-    /// exponential family has no global constant).
+    /// `centre` (exact for quadratic families, a global bound for the data families; sampled
+    /// Hessian norms for the exponential family, which has no global constant).
     pub fn lipschitz_near(&self, centre: &[f64], radius: f64) -> f64 {
         let m = self.dim();
         match self {
@@ -337,7 +361,32 @@ impl Objective {
                 }
                 worst
             }
+            Objective::LeastSquares(fit) => fit.least_squares_varrho(),
+            Objective::Logistic(fit) => fit.logistic_varrho(),
         }
+    }
+
+    /// Whether the Hessian is the same everywhere (quadratic, formation, least squares).
+    pub fn has_constant_hessian(&self) -> bool {
+        !matches!(
+            self,
+            Objective::ExpQuadratic { .. } | Objective::Logistic(_)
+        )
+    }
+
+    /// The agent's samples, for the data families.
+    pub fn data(&self) -> Option<&DataFit> {
+        match self {
+            Objective::LeastSquares(fit) | Objective::Logistic(fit) => Some(fit),
+            _ => None,
+        }
+    }
+}
+
+fn data_problem(p: crate::data_fit::DataProblem) -> ObjectiveProblem {
+    ObjectiveProblem {
+        field: p.field,
+        problem: p.problem,
     }
 }
 

@@ -1,9 +1,13 @@
 //! Independent centralised solver for `z* = argmin sum_i f_i(z)`, used only after a run to
 //! judge it (it needs every private objective, so no agent ever runs it).
 //!
-//! Damped Newton with a backtracking line search on `F(z) = sum_i f_i(z)`. For quadratic
-//! families the first Newton step solves `sum_i H_i (z - b_i) = 0` exactly: that is the closed
-//! form, reached in one step.
+//! Damped Newton on `F(z) = sum_i f_i(z)`. A full Newton step is taken whenever it lowers
+//! `||grad F||` or `F`; otherwise the step is halved until `F` decreases enough (Armijo).
+//! Near the optimum `F` changes by less than its rounding error, so judging steps by `F`
+//! alone would stall there; the gradient norm still resolves progress. The iteration stops
+//! when `||grad F||` is at rounding level relative to the sum of the agents' gradient norms,
+//! or when a full step no longer lowers it. For quadratic families the first Newton step
+//! solves `sum_i H_i (z - b_i) = 0` exactly: that is the closed form, reached in one step.
 
 use crate::objective::Objective;
 use nalgebra::{DMatrix, DVector};
@@ -19,63 +23,113 @@ pub struct Optimum {
     pub iterations: usize,
 }
 
+/// Relative gradient norm (against `sum_i ||grad f_i||`) at which the iteration stops.
+const RELATIVE_TOLERANCE: f64 = 1e-15;
+
+/// Relative gradient norm below which a stalled iteration still counts as converged.
+const ACCEPTED: f64 = 1e-11;
+
+/// Newton step, relative to `1 + ||z||`, below which a stalled iteration counts as converged
+/// (the agents' gradients can all vanish at a common minimiser, leaving no scale).
+const STEP_FLOOR: f64 = 1e-10;
+
 fn total(objectives: &[Objective], z: &[f64]) -> f64 {
     objectives.iter().map(|f| f.value(z)).sum()
 }
 
-fn total_gradient(objectives: &[Objective], z: &[f64]) -> DVector<f64> {
+/// `sum_i grad f_i(z)` and `sum_i ||grad f_i(z)||`, the scale its rounding error grows with.
+fn total_gradient(objectives: &[Objective], z: &[f64]) -> (DVector<f64>, f64) {
     let m = z.len();
     let mut g = DVector::zeros(m);
+    let mut scale = 0.0;
     let mut gi = vec![0.0; m];
     for f in objectives {
         f.gradient(z, &mut gi);
+        let mut n2 = 0.0;
         for k in 0..m {
             g[k] += gi[k];
+            n2 += gi[k] * gi[k];
         }
+        scale += n2.sqrt();
     }
-    g
+    (g, scale)
+}
+
+fn relative(gn: f64, scale: f64) -> f64 {
+    if gn == 0.0 {
+        0.0
+    } else {
+        gn / scale.max(f64::MIN_POSITIVE)
+    }
 }
 
 /// Minimise `sum_i f_i` from `start`. Returns `None` if the Hessian is singular or the
-/// iteration does not converge to `||grad|| <= 1e-13 * scale`.
+/// iteration stalls before `||grad F|| <= 1e-11 sum_i ||grad f_i||` with a Newton step still
+/// longer than `1e-10 (1 + ||z||)`.
 pub fn solve(objectives: &[Objective], start: &[f64]) -> Option<Optimum> {
     let m = start.len();
     let mut z = start.to_vec();
-    let scale: f64 = objectives.len() as f64;
+    let (mut g, mut scale) = total_gradient(objectives, &z);
     for it in 0..200 {
-        let g = total_gradient(objectives, &z);
         let gn = g.norm();
+        let done = |z: Vec<f64>, gn: f64, scale: f64| {
+            (relative(gn, scale) <= ACCEPTED).then(|| Optimum {
+                z,
+                gradient_norm: gn,
+                iterations: it,
+            })
+        };
+        if relative(gn, scale) <= RELATIVE_TOLERANCE {
+            return done(z, gn, scale);
+        }
         let mut h = DMatrix::zeros(m, m);
         for f in objectives {
             h += f.hessian(&z);
         }
         let step = h.cholesky()?.solve(&(-&g));
+        let full: Vec<f64> = z.iter().zip(step.iter()).map(|(z, d)| z + d).collect();
+        let (g_full, scale_full) = total_gradient(objectives, &full);
         let f0 = total(objectives, &z);
-        let mut lambda = 1.0;
-        let mut next: Vec<f64>;
+        let f_full = total(objectives, &full);
+        if g_full.norm() < gn || (f_full < f0 && f_full <= f0 + 1e-4 * g.dot(&step)) {
+            z = full;
+            (g, scale) = (g_full, scale_full);
+            continue;
+        }
+        // The full step lowers neither F nor ||grad F||: near the optimum that is rounding,
+        // far from it the step is too long.
+        let z_norm = DVector::from_column_slice(&z).norm();
+        if relative(gn, scale) <= ACCEPTED || step.norm() <= STEP_FLOOR * (1.0 + z_norm) {
+            return Some(Optimum {
+                z,
+                gradient_norm: gn,
+                iterations: it,
+            });
+        }
+        let mut lambda = 0.5;
         loop {
-            next = z
+            let next: Vec<f64> = z
                 .iter()
                 .zip(step.iter())
                 .map(|(z, d)| z + lambda * d)
                 .collect();
-            if total(objectives, &next) <= f0 + 1e-4 * lambda * g.dot(&step) || lambda < 1e-12 {
+            if total(objectives, &next) <= f0 + 1e-4 * lambda * g.dot(&step) {
+                z = next;
                 break;
             }
             lambda *= 0.5;
+            if lambda < 1e-12 {
+                return None;
+            }
         }
-        let moved: f64 = step.norm() * lambda;
-        z = next;
-        if gn <= 1e-13 * scale || moved <= 1e-16 * (1.0 + DVector::from_column_slice(&z).norm()) {
-            let gradient_norm = total_gradient(objectives, &z).norm();
-            return Some(Optimum {
-                z,
-                gradient_norm,
-                iterations: it + 1,
-            });
-        }
+        (g, scale) = total_gradient(objectives, &z);
     }
-    None
+    let gn = g.norm();
+    (relative(gn, scale) <= ACCEPTED).then_some(Optimum {
+        z,
+        gradient_norm: gn,
+        iterations: 200,
+    })
 }
 
 #[cfg(test)]
