@@ -1,7 +1,8 @@
 //! dptco file formats: everything a run reads from or writes to disk.
 //!
 //! Topology files and graph mathematics ([`topology`]), the public scenario and the private
-//! agent files ([`scenario`], [`privacy_spec`]), trajectories and summaries ([`output`], written
+//! agent files ([`scenario`], [`privacy_spec`]), the data files of the data objectives
+//! ([`data_file`], [`data_spec`]), trajectories and summaries ([`output`], written
 //! through [`append_file`]), the output directory's lock and results ([`outdir`]), recordings of wire samples ([`recording`]), scaffolded scenarios
 //! ([`scaffold`]), the paper's design conditions evaluated for a scenario ([`conditions`])
 //! and the stability of the generator's step ([`stability`]). Errors name the file and the
@@ -9,6 +10,8 @@
 
 pub mod append_file;
 pub mod conditions;
+pub mod data_file;
+pub mod data_spec;
 pub mod outdir;
 pub mod output;
 pub mod privacy_spec;

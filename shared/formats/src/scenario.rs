@@ -9,6 +9,8 @@
 //! private file, nothing else. Only the after-run analysis (`summary`) reads every private file.
 //! Every error names the file, the field and what is wrong.
 
+use crate::data_file::DataFileError;
+use crate::data_spec::{self, DataFamily, DataObjectiveSpec, FeatureScaling, PublicContext};
 use crate::privacy_spec::{PrivacyMode, PrivacySpec};
 use crate::topology::{self, Topology, TopologyError};
 use dptco_engine::clock::{NaturalClock, Schedule, Spacing};
@@ -63,6 +65,23 @@ pub enum ScenarioError {
         /// What is wrong.
         problem: String,
     },
+    /// A field has a value that is not allowed, at a known place in the file.
+    #[error("{file}: line {line}, column {column}: field `{field}`: {problem}")]
+    InvalidAt {
+        /// The file.
+        file: PathBuf,
+        /// 1-based line.
+        line: usize,
+        /// 1-based column.
+        column: usize,
+        /// The field, dotted.
+        field: String,
+        /// What is wrong.
+        problem: String,
+    },
+    /// A data file named by a private file is not usable.
+    #[error(transparent)]
+    Data(#[from] DataFileError),
     /// An agent of the topology has no private file: the topology's agent ids and the
     /// scenario's agents (the `agent-<id>.toml` files of its private directory) differ.
     #[error(transparent)]
@@ -301,6 +320,9 @@ pub struct PublicSpec {
     /// Folder of the private agent files, relative to the scenario directory.
     #[serde(default = "default_private_dir")]
     pub private_dir: PathBuf,
+    /// The feature columns of the data objectives' files and their public standardisation.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub features: Option<FeatureScaling>,
 }
 
 fn default_private_dir() -> PathBuf {
@@ -333,6 +355,36 @@ pub struct PrivateSpec {
     /// Controller (default: none).
     #[serde(default = "no_controller")]
     pub controller: Controller,
+}
+
+/// A private file of a data family, as written: the `[objective]` names a data file.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct DataPrivateFile {
+    id: u32,
+    objective: DataObjectiveSpec,
+    generator: GeneratorInit,
+    #[serde(default = "no_plant")]
+    plant: Plant,
+    #[serde(default = "no_controller")]
+    controller: Controller,
+}
+
+/// Just the `objective.family` of a private file, to choose how to read the rest.
+#[derive(Deserialize)]
+struct FamilyPeek {
+    objective: Option<FamilyOnly>,
+}
+
+#[derive(Deserialize)]
+struct FamilyOnly {
+    family: Option<String>,
+}
+
+/// The data family a private file's text asks for, if it asks for one.
+fn data_family(text: &str) -> Option<DataFamily> {
+    let peek: FamilyPeek = toml::from_str(text).ok()?;
+    DataFamily::from_name(&peek.objective?.family?)
 }
 
 fn no_plant() -> Plant {
@@ -668,14 +720,31 @@ impl Scenario {
     }
 
     /// Parse and validate the text of agent `id`'s private file against this scenario; `file`
-    /// names it in errors.
+    /// names it in errors. A data family's data file is read here, relative to `file`.
     pub fn parse_private(
         &self,
         file: &Path,
         id: u32,
         text: &str,
     ) -> Result<PrivateSpec, ScenarioError> {
-        let private: PrivateSpec = parse(file, text)?;
+        let private: PrivateSpec = match data_family(text) {
+            Some(_) => {
+                let written: DataPrivateFile = parse(file, text)?;
+                let public = PublicContext {
+                    file: &self.file,
+                    dimension: self.spec.dimension,
+                    features: self.spec.features.as_ref(),
+                };
+                PrivateSpec {
+                    id: written.id,
+                    objective: data_spec::load(file, text, &written.objective, &public)?,
+                    generator: written.generator,
+                    plant: written.plant,
+                    controller: written.controller,
+                }
+            }
+            None => parse(file, text)?,
+        };
         self.validate_private(file, id, &private)?;
         Ok(private)
     }
@@ -837,6 +906,11 @@ fn validate_public(file: &Path, s: &PublicSpec) -> Result<(), ScenarioError> {
             "privacy.mask_scale",
             format!("must be finite and positive, got {}", s.privacy.mask_scale),
         ));
+    }
+    if let Some(features) = &s.features {
+        features
+            .check()
+            .map_err(|(field, problem)| invalid(file, field, problem))?;
     }
     if s.runtime.stage_timeout_ms == 0 || s.runtime.connect_timeout_ms == 0 {
         return Err(invalid(

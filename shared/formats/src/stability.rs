@@ -37,15 +37,14 @@
 //! extent of `J`'s spectrum is smaller (for the shipped quadratic and formation scenarios the
 //! stable step of `J` itself is 7-23% larger than the one this check allows).
 //!
-//! The Hessians are those of the quadratic and formation objectives (constant), and for the
-//! exp-quadratic family the largest over five points of each agent's way from its initial
+//! The Hessians are those of the quadratic, formation and least-squares objectives
+//! (constant), and for the exp-quadratic and logistic families the largest over five points of each agent's way from its initial
 //! `varpi` to the optimum `z*`, the two ends included (where the run starts and where it
 //! settles). In between, and for a run that overshoots that way, it is an estimate.
 
 use crate::scenario::{PrivateSpec, Scenario, ScenarioError, MAX_TICKS};
 use dptco_engine::clock::Schedule;
 use dptco_engine::generator::Scheme;
-use dptco_engine::objective::Objective;
 use dptco_engine::solver;
 use nalgebra::{DMatrix, SymmetricEigen};
 
@@ -267,9 +266,10 @@ fn hessians_on_the_way(privates: &[PrivateSpec], m: usize) -> Vec<Vec<DMatrix<f6
         .iter()
         .map(|p| {
             let start = &p.generator.varpi0;
-            let points = match p.objective {
-                Objective::Quadratic { .. } | Objective::Formation { .. } => 1,
-                Objective::ExpQuadratic { .. } => WAY_POINTS,
+            let points = if p.objective.has_constant_hessian() {
+                1
+            } else {
+                WAY_POINTS
             };
             (0..points)
                 .map(|k| {
