@@ -154,6 +154,36 @@ pub fn csv(out: &Path, id: u32) -> (Vec<String>, Vec<Vec<f64>>) {
     (header, rows)
 }
 
+/// An in-process run (`sim`) and a multi-process run (`procs`) of the same scenario have the
+/// same rounds and every agent's trajectory file is identical to the last bit.
+pub fn assert_bit_identical(sim: &Path, procs: &Path) {
+    let s_sim = summary(sim);
+    let s_procs = summary(procs);
+    assert_eq!(s_sim["mode"], "in-process");
+    assert_eq!(s_procs["mode"], "processes");
+    assert_eq!(s_sim["rounds"], s_procs["rounds"]);
+    let n = s_sim["agents"].as_u64().unwrap();
+    assert!(n >= 6);
+    for a in s_sim["per_agent"].as_array().unwrap() {
+        let id = a["id"].as_u64().unwrap() as u32;
+        let (h1, r1) = csv(sim, id);
+        let (h2, r2) = csv(procs, id);
+        assert_eq!(h1, h2);
+        assert_eq!(r1.len(), r2.len(), "agent {id}: row count");
+        assert!(r1.len() > 100, "agent {id}: too few rows to be a real run");
+        for (a, b) in r1.iter().zip(&r2) {
+            for (x, y) in a.iter().zip(b) {
+                assert_eq!(
+                    x.to_bits(),
+                    y.to_bits(),
+                    "agent {id}: {x} vs {y} differ in their bits"
+                );
+            }
+        }
+    }
+    assert_eq!(s_sim["max_output_error"], s_procs["max_output_error"]);
+}
+
 /// Process ids whose command line contains every one of `needles`.
 pub fn pids_with(needles: &[&str]) -> Vec<i32> {
     let mut out = Vec::new();

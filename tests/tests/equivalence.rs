@@ -15,34 +15,7 @@ fn compare(scenario: &Path, extra: &[&str], name: &str) {
         "launch failed: {}",
         String::from_utf8_lossy(&out.stderr)
     );
-    let s_sim = summary(&sim);
-    let s_procs = summary(&procs);
-    assert_eq!(s_sim["mode"], "in-process");
-    assert_eq!(s_procs["mode"], "processes");
-    assert_eq!(s_sim["rounds"], s_procs["rounds"]);
-    let n = s_sim["agents"].as_u64().unwrap();
-    assert!(n >= 6);
-    for a in s_sim["per_agent"].as_array().unwrap() {
-        let id = a["id"].as_u64().unwrap() as u32;
-        let (h1, r1) = csv(&sim, id);
-        let (h2, r2) = csv(&procs, id);
-        assert_eq!(h1, h2);
-        assert_eq!(r1.len(), r2.len(), "agent {id}: row count");
-        assert!(r1.len() > 100, "agent {id}: too few rows to be a real run");
-        let mut worst: f64 = 0.0;
-        for (a, b) in r1.iter().zip(&r2) {
-            for (x, y) in a.iter().zip(b) {
-                worst = worst.max((x - y).abs());
-                assert_eq!(
-                    x.to_bits(),
-                    y.to_bits(),
-                    "agent {id}: {x} vs {y} differ in their bits"
-                );
-            }
-        }
-        assert!(worst <= 1e-12);
-    }
-    assert_eq!(s_sim["max_output_error"], s_procs["max_output_error"]);
+    assert_bit_identical(&sim, &procs);
 }
 
 #[test]
