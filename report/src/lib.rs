@@ -4,6 +4,7 @@
 //!
 //! - [`data`]: the output directory, scenario and private files read back;
 //! - [`series`]: the curves (`e_r`, its rate, tracking errors, positions, adaptive states);
+//! - [`model`]: the data scenarios' training loss, accuracy or residual, and coefficients;
 //! - [`axis`]: tick positions and log axes that clamp zeros visibly;
 //! - [`figures`]: drawing, with `plotters` and an embedded font;
 //! - [`table`], [`markdown`]: the text outputs;
@@ -15,6 +16,7 @@ pub mod error;
 pub mod figures;
 mod font;
 pub mod markdown;
+pub mod model;
 mod render;
 pub mod series;
 pub mod table;

@@ -160,6 +160,8 @@ pub fn markdown(run: &RunData, figures: &[Outcome]) -> String {
     }
     let _ = writeln!(md);
 
+    coefficients(run, &mut md);
+
     let _ = writeln!(md, "## Design conditions\n");
     if s.warnings.is_empty() {
         let _ = writeln!(
@@ -190,4 +192,117 @@ pub fn markdown(run: &RunData, figures: &[Outcome]) -> String {
         }
     }
     md
+}
+
+/// The final model's coefficients next to `z*` and scikit-learn's, for a data run.
+fn coefficients(run: &RunData, md: &mut String) {
+    if run.privates.iter().any(|p| p.objective.data().is_none()) {
+        return;
+    }
+    let s = &run.summary;
+    let n = s.per_agent.len().max(1) as f64;
+    let m = s.z_star.len();
+    let consensus: Vec<f64> = (0..m)
+        .map(|c| {
+            s.per_agent
+                .iter()
+                .map(|a| a.varpi_final.get(c).copied().unwrap_or(f64::NAN))
+                .sum::<f64>()
+                / n
+        })
+        .collect();
+    let oracle = crate::model::oracle(run);
+    let _ = writeln!(md, "## Coefficients\n");
+    let sk = match &oracle {
+        Some(Ok(o)) if o.coef.len() == m => {
+            let _ = writeln!(
+                md,
+                "The run's model (the mean of the agents' final ϖ_i) next to the centralised \
+                 solver's z* and scikit-learn's fit of the pooled problem, `{}` (scikit-learn {}, \
+                 from `{}`, written by `scripts/data_scenarios.py`; `tests/tests/sklearn_oracle.rs` \
+                 refits it live).\n",
+                o.estimator,
+                o.version,
+                file_name(&o.file)
+            );
+            Some(&o.coef)
+        }
+        Some(Ok(o)) => {
+            let _ = writeln!(
+                md,
+                "`{}` has {} coefficients, not {m}: not shown.\n",
+                o.file.display(),
+                o.coef.len()
+            );
+            None
+        }
+        Some(Err(why)) => {
+            let _ = writeln!(md, "scikit-learn's fit is not shown: {why}.\n");
+            None
+        }
+        None => {
+            let _ = writeln!(
+                md,
+                "The run's model (the mean of the agents' final ϖ_i) next to the centralised \
+                 solver's z*; the scenario has no `{}` with scikit-learn's fit.\n",
+                crate::model::ORACLE_FILE
+            );
+            None
+        }
+    };
+    let names = crate::model::coordinate_names(run);
+    match sk {
+        Some(_) => {
+            let _ = writeln!(
+                md,
+                "| coordinate | run | z* | scikit-learn | run − scikit-learn |"
+            );
+            let _ = writeln!(md, "|---|---:|---:|---:|---:|");
+        }
+        None => {
+            let _ = writeln!(md, "| coordinate | run | z* | run − z* |");
+            let _ = writeln!(md, "|---|---:|---:|---:|");
+        }
+    }
+    for c in 0..m {
+        let (run_c, star) = (consensus[c], s.z_star[c]);
+        let _ = match sk {
+            Some(sk) => writeln!(
+                md,
+                "| {} | {run_c:+.12e} | {star:+.12e} | {:+.12e} | {:+.2e} |",
+                names[c],
+                sk[c],
+                run_c - sk[c]
+            ),
+            None => writeln!(
+                md,
+                "| {} | {run_c:+.12e} | {star:+.12e} | {:+.2e} |",
+                names[c],
+                run_c - star
+            ),
+        };
+    }
+    let rel = |a: &[f64], b: &[f64]| {
+        let d: f64 = a
+            .iter()
+            .zip(b)
+            .map(|(x, y)| (x - y).powi(2))
+            .sum::<f64>()
+            .sqrt();
+        d / b.iter().map(|y| y * y).sum::<f64>().sqrt()
+    };
+    let _ = write!(
+        md,
+        "\n‖run − z*‖ / ‖z*‖ = {:.2e}",
+        rel(&consensus, &s.z_star)
+    );
+    if let Some(sk) = sk {
+        let _ = write!(
+            md,
+            "; ‖run − scikit-learn‖ / ‖scikit-learn‖ = {:.2e}; ‖z* − scikit-learn‖ / ‖scikit-learn‖ = {:.2e}",
+            rel(&consensus, sk),
+            rel(&s.z_star, sk)
+        );
+    }
+    let _ = writeln!(md, ".\n");
 }

@@ -366,3 +366,59 @@ fn the_xml_check_rejects_a_truncated_file() {
 fn the_png_check_rejects_other_files() {
     png_ihdr(b"<svg xmlns=\"http://www.w3.org/2000/svg\" width=\"1\"></svg>");
 }
+
+/// A data run: the training loss and accuracy figures for every agent and the consensus, and
+/// the coefficient table next to scikit-learn's committed fit; a formula run skips both.
+#[test]
+fn a_data_run_draws_its_training_loss_and_accuracy_and_tables_its_coefficients() {
+    let out = scratch("report-data");
+    simulate(&scenario("breast-cancer-ring6"), &out, &[]);
+    let o = coordinator(&["report", out.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let dir = out.join("report");
+    let loss = check_figure(&dir, ("training-loss", (960, 600)));
+    let quality = check_figure(&dir, ("model-quality", (960, 600)));
+    for svg in [&loss, &quality] {
+        for label in ["agent 1", "agent 6", "consensus", "t = T"] {
+            assert!(svg.contains(label), "a data figure lacks `{label}`");
+        }
+    }
+    assert!(quality.contains("Training accuracy"));
+    let md = markdown(&dir);
+    links(&md, "training-loss");
+    links(&md, "model-quality");
+    assert!(md.contains("## Coefficients"));
+    assert!(md.contains("| coordinate | run | z* | scikit-learn | run − scikit-learn |"));
+    for name in [
+        "| mean radius |",
+        "| worst fractal dimension |",
+        "| intercept |",
+    ] {
+        assert!(md.contains(name), "the table lacks {name}");
+    }
+    // The table's closing line gives the relative distance to scikit-learn's fit.
+    let line = md
+        .lines()
+        .find(|l| l.contains("‖run − scikit-learn‖ / ‖scikit-learn‖ = "))
+        .expect("distance line");
+    let value: f64 = line
+        .split("‖run − scikit-learn‖ / ‖scikit-learn‖ = ")
+        .nth(1)
+        .unwrap()
+        .split(';')
+        .next()
+        .unwrap()
+        .parse()
+        .unwrap();
+    assert!(value < 1e-6, "{line}");
+
+    let formula = example1("report-formula");
+    let o = coordinator(&["report", formula.to_str().unwrap()]);
+    assert!(o.status.success());
+    let dir = formula.join("report");
+    absent(&dir, "training-loss");
+    absent(&dir, "model-quality");
+    let md = markdown(&dir);
+    assert!(!md.contains("## Coefficients"));
+    assert!(!md.contains("Training loss") && !md.contains("Accuracy or residual"));
+}

@@ -12,12 +12,12 @@ use plotters::coord::Shift;
 use plotters::prelude::*;
 
 /// A raw curve: label, times, values, colour, dashed or not.
-struct Raw {
-    label: String,
-    t: Vec<f64>,
-    v: Vec<f64>,
-    color: RGBColor,
-    dashed: bool,
+pub(super) struct Raw {
+    pub(super) label: String,
+    pub(super) t: Vec<f64>,
+    pub(super) v: Vec<f64>,
+    pub(super) color: RGBColor,
+    pub(super) dashed: bool,
 }
 
 /// The time axis of a run: `t0 .. t0 + 1.05 T`, so that the mark at `T` shows.
@@ -42,7 +42,7 @@ pub struct TimeLog {
 }
 
 impl TimeLog {
-    fn new(
+    pub(super) fn new(
         run: &RunData,
         title: String,
         y_desc: &str,

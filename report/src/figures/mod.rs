@@ -1,17 +1,20 @@
 //! The report's figures, each written as PNG and SVG: positions (Fig. 2), the generator
 //! residual `e_r` and its rate (Fig. 3), tracking errors (Fig. 4), the adaptive states of a
-//! Section VI agent (Fig. 5), and the generator error against `t` and `T - t`.
+//! Section VI agent (Fig. 5), the generator error against `t` and `T - t`, and for the data
+//! objectives the training loss and the accuracy or residual norm against `t`.
 //!
 //! A figure that does not apply to a run (Fig. 5 without a Section VI agent, positions of
 //! one-dimensional outputs) is skipped with the reason, never drawn empty.
 
 mod adaptive;
 mod curves;
+mod fit;
 mod plane;
 mod style;
 
 use crate::data::RunData;
 use crate::error::{NotApplicable, ReportError};
+use crate::model;
 use crate::render::{self, Picture};
 use crate::series;
 use std::path::{Path, PathBuf};
@@ -29,16 +32,22 @@ pub enum Kind {
     Adaptive,
     /// `||varpi - 1 z*||` against `t` and `T - t`.
     GeneratorError,
+    /// The pooled training loss of each agent's model and of the consensus against `t`.
+    TrainingLoss,
+    /// Their accuracy (logistic regression) or residual norm (least squares) against `t`.
+    ModelQuality,
 }
 
 impl Kind {
     /// Every kind, in report order.
-    pub const ALL: [Kind; 5] = [
+    pub const ALL: [Kind; 7] = [
         Kind::Positions,
         Kind::Residual,
         Kind::Tracking,
         Kind::Adaptive,
         Kind::GeneratorError,
+        Kind::TrainingLoss,
+        Kind::ModelQuality,
     ];
 
     /// File name without extension.
@@ -49,6 +58,8 @@ impl Kind {
             Kind::Tracking => "fig4-tracking-errors",
             Kind::Adaptive => "fig5-adaptive-states",
             Kind::GeneratorError => "generator-error",
+            Kind::TrainingLoss => "training-loss",
+            Kind::ModelQuality => "model-quality",
         }
     }
 
@@ -60,6 +71,8 @@ impl Kind {
             Kind::Tracking => "Fig. 4 — tracking errors",
             Kind::Adaptive => "Fig. 5 — adaptive states (Section VI)",
             Kind::GeneratorError => "Generator error against t and T − t",
+            Kind::TrainingLoss => "Training loss against t",
+            Kind::ModelQuality => "Accuracy or residual norm against t",
         }
     }
 }
@@ -129,7 +142,51 @@ pub fn render_all(run: &RunData, dir: &Path) -> Result<Vec<Outcome>, ReportError
             Ok(g) => generator_error(run, g, dir)?,
             Err(why) => skipped(Kind::GeneratorError, why),
         },
-    ])
+    ]
+    .into_iter()
+    .chain(model_figures(run, dir)?)
+    .collect())
+}
+
+/// The training loss and the accuracy or residual norm of a data run; nothing for a run
+/// without data objectives.
+fn model_figures(run: &RunData, dir: &Path) -> Result<Vec<Outcome>, ReportError> {
+    if run.privates.iter().all(|p| p.objective.data().is_none()) {
+        return Ok(Vec::new());
+    }
+    let series = match model::series(run) {
+        Ok(s) => s,
+        Err(why) => {
+            return Ok(vec![
+                skipped(Kind::TrainingLoss, &why),
+                skipped(Kind::ModelQuality, &why),
+            ])
+        }
+    };
+    let loss = fit::loss(run, &series);
+    let caption = format!(
+        "Training loss F(z(t)) − F(z*) against t, log scale, for each agent's estimate \
+         z = ϖ_i(t) and for the consensus z = mean_i ϖ_i(t) (dashed), where F = Σ_j f_j is the \
+         pooled objective over all agents' samples (ridge term included) and F(z*) = {:.6e}. \
+         The dashed vertical line marks t = T.",
+        series.loss_star
+    );
+    let loss = write(Kind::TrainingLoss, &loss, dir, caption, loss.clamping())?;
+    let quality = fit::QualityFigure::new(run, &series);
+    let what = match series.quality {
+        model::Quality::Accuracy => {
+            "the fraction of all agents' samples that the classifier \
+             sign(x'z) labels correctly"
+        }
+        model::Quality::ResidualNorm => "the residual norm ‖X z − y‖ over all agents' samples",
+    };
+    let caption = format!(
+        "{what}, against t, for each agent's estimate and for the consensus (dashed); grey: \
+         the value at z*, {:.6}. The dashed vertical line marks t = T.",
+        series.quality_star
+    );
+    let quality = write(Kind::ModelQuality, &quality, dir, caption, &[])?;
+    Ok(vec![loss, quality])
 }
 
 fn skipped(kind: Kind, reason: &NotApplicable) -> Outcome {
