@@ -19,10 +19,13 @@
 //!
 //! [`score`] compares a reconstruction with the truth (agent `i`'s objective, evaluated at the
 //! stage values of the complete recording): this is how the tests and `coordinator observe
-//! --truth` measure an attack, not part of it.
+//! --truth` measure an attack, not part of it. For the data objectives (least squares,
+//! logistic regression) the truth it compares the fitted minimiser with is `argmin f_i`, a
+//! property of the agent's private samples.
 
 use dptco_engine::generator::Scheme;
 use dptco_engine::objective::Objective;
+use dptco_engine::solver;
 use dptco_formats::recording::{Recording, WireRecord};
 use dptco_formats::topology::Topology;
 use nalgebra::{DMatrix, DVector};
@@ -458,6 +461,13 @@ pub fn fit_quadratic(points: &[GradientPoint]) -> Option<Quadratic> {
     })
 }
 
+/// `argmin f_i` of one agent's objective alone (the truth that [`score`] compares a data
+/// objective's estimate with), from `z = 0`.
+pub fn local_minimiser(objective: &Objective) -> Option<Vec<f64>> {
+    let start = vec![0.0; objective.dim()];
+    solver::solve(std::slice::from_ref(objective), &start).map(|o| o.z)
+}
+
 /// How close an attack came to the truth.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct Score {
@@ -471,9 +481,11 @@ pub struct Score {
     pub a_estimate: Option<f64>,
     /// The true scalar `a`.
     pub a_true: Option<f64>,
-    /// For a quadratic truth: the fitted `b` (zero without data).
+    /// For a quadratic truth: the fitted `b` (zero without data). For a data objective: the
+    /// minimiser of the general quadratic model fitted to every reconstructed gradient
+    /// ([`fit_quadratic`]), the observer's estimate of `argmin f_i`.
     pub b_estimate: Option<Vec<f64>>,
-    /// The true `b`.
+    /// The true `b`; for a data objective `argmin f_i` ([`local_minimiser`]).
     pub b_true: Option<Vec<f64>>,
     /// `b_true - b_estimate`.
     pub b_offset: Option<Vec<f64>>,
@@ -517,6 +529,7 @@ pub fn score(recon: &Reconstruction, full: &Recording, objective: &Objective) ->
         points += 1;
     }
     let ratio = |a: f64, b: f64| if b > 0.0 { a / b } else { f64::NAN };
+    let data = objective.data().is_some();
     let (a_true, b_true) = match objective {
         Objective::Quadratic { a, b } => {
             let scalar = a[0][0];
@@ -527,12 +540,20 @@ pub fn score(recon: &Reconstruction, full: &Recording, objective: &Objective) ->
             });
             (is_scalar.then_some(scalar), Some(b.clone()))
         }
+        // A data objective's minimiser is a property of the agent's samples.
+        _ if data => (None, local_minimiser(objective)),
         _ => (None, None),
     };
-    let fit = fit_scalar_quadratic(&recon.points);
-    let b_estimate = b_true.as_ref().map(|b| match &fit {
-        Some(f) => f.b.clone(),
-        None => vec![0.0; b.len()],
+    let fit = (!data)
+        .then(|| fit_scalar_quadratic(&recon.points))
+        .flatten();
+    let b_estimate = b_true.as_ref().map(|b| {
+        let fitted = if data {
+            fit_quadratic(&recon.points).map(|q| q.b)
+        } else {
+            fit.as_ref().map(|f| f.b.clone())
+        };
+        fitted.unwrap_or_else(|| vec![0.0; b.len()])
     });
     let b_offset = b_true
         .as_ref()
