@@ -76,5 +76,9 @@ fuzz_target!(|data: &[u8]| {
                 && finite_of_len(offset, m)
                 && finite_of_len(initial_output, m)
         ),
+        // A data family reads its data file from disk, which the fuzz inputs do not provide.
+        Objective::LeastSquares(fit) | Objective::Logistic(fit) => {
+            assert!(fit.dim() == m && fit.features.iter().all(|x| x.is_finite()))
+        }
     }
 });

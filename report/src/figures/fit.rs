@@ -81,7 +81,7 @@ impl QualityFigure {
             });
         let (lo, hi, title, y_desc) = match series.quality {
             Quality::Accuracy => (
-                lo.min(0.5).max(0.0),
+                lo.clamp(0.0, 0.5),
                 1.0,
                 "Training accuracy",
                 "fraction of all samples classified correctly",

@@ -72,15 +72,12 @@ pub fn solve(objectives: &[Objective], start: &[f64]) -> Option<Optimum> {
     let (mut g, mut scale) = total_gradient(objectives, &z);
     for it in 0..200 {
         let gn = g.norm();
-        let done = |z: Vec<f64>, gn: f64, scale: f64| {
-            (relative(gn, scale) <= ACCEPTED).then(|| Optimum {
+        if relative(gn, scale) <= RELATIVE_TOLERANCE {
+            return Some(Optimum {
                 z,
                 gradient_norm: gn,
                 iterations: it,
-            })
-        };
-        if relative(gn, scale) <= RELATIVE_TOLERANCE {
-            return done(z, gn, scale);
+            });
         }
         let mut h = DMatrix::zeros(m, m);
         for f in objectives {

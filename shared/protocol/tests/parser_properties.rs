@@ -551,6 +551,11 @@ fn check_private(p: &PrivateSpec, m: usize) {
             assert!(finite_of_len(source, m) && finite_of_len(offset, m));
             assert!(finite_of_len(initial_output, m));
         }
+        Objective::LeastSquares(fit) | Objective::Logistic(fit) => {
+            assert_eq!(fit.dim(), m);
+            assert!(fit.lambda.is_finite() && fit.lambda >= 0.0);
+            assert!(fit.features.iter().all(|x| x.is_finite()));
+        }
     }
 }
 
