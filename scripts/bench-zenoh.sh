@@ -15,8 +15,9 @@
 #   iceoryx2          coordinator launch (the default transport and placement)
 # The round cost is wall_seconds / rounds of the run's summary.json (the coordinator's
 # `us_per_round`). Prints every measurement, then the medians and the ratios to iceoryx2.
-# Needs root (for the namespaces); other work on the machine distorts the figures, and the
-# load average is printed at the start and the end.
+# Needs root (for the namespaces). Other work on the machine distorts the figures: each
+# measurement waits until the machine is at least 90% idle (at most 10 minutes, then it is
+# flagged as busy).
 set -euo pipefail
 root="$(cd "$(dirname "$0")/.." && pwd)"
 reps=3
@@ -78,6 +79,36 @@ run() {
 
 now() { date +%s.%N; }
 
+# The fraction of the last second the machine's CPUs were idle, in percent.
+idle_percent() {
+  local a b
+  a="$(head -n 1 /proc/stat)"
+  sleep 1
+  b="$(head -n 1 /proc/stat)"
+  awk -v a="$a" -v b="$b" 'BEGIN {
+    n = split(a, x); split(b, y); total = 0
+    for (i = 2; i <= n; i++) total += y[i] - x[i]
+    idle = (y[5] - x[5]) + (y[6] - x[6])
+    printf "%d", (total > 0 ? 100 * idle / total : 100) }'
+}
+
+# Before each measurement: wait (at most 10 minutes) until the machine is at least 90% idle,
+# so that other work does not distort it; a measurement that starts busy is flagged.
+flag=""
+wait_idle() {
+  local waited=0 idle
+  while idle="$(idle_percent)" && [ "$idle" -lt 90 ]; do
+    if [ "$waited" -ge 600 ]; then
+      echo "bench-zenoh.sh: the machine is still busy (${idle}% idle); measuring anyway" >&2
+      flag=" (busy: ${idle}% idle)"
+      return
+    fi
+    sleep 4
+    waited=$((waited + 5))
+  done
+  flag=""
+}
+
 echo "load average at the start: $(cut -d' ' -f1-3 /proc/loadavg)"
 results="$work/results"
 : >"$results"
@@ -86,21 +117,23 @@ for rep in $(seq 1 "$reps"); do
     IFS='|' read -r n scenario flags <<<"$c"
     for s in "${settings[@]}"; do
       out="$work/round-$n-$s-$rep"
+      wait_idle
       # shellcheck disable=SC2086 # flags are words
       run "$s" "$scenario" "$out" $flags
       wall="$(field "$out" wall_seconds)"
       rounds="$(field "$out" rounds)"
       us="$(awk -v w="$wall" -v r="$rounds" 'BEGIN { printf "%.1f", 1e6 * w / r }')"
-      echo "round N=$n $s rep $rep: $rounds rounds, $wall s, $us us/round"
+      echo "round N=$n $s rep $rep: $rounds rounds, $wall s, $us us/round$flag"
       echo "round-$n $s $rep $us" >>"$results"
     done
   done
   for s in "${settings[@]}"; do
     out="$work/ex1-$s-$rep"
+    wait_idle
     start="$(now)"
     run "$s" "$root/scenarios/paper-example1" "$out"
     seconds="$(awk -v a="$start" -v b="$(now)" 'BEGIN { printf "%.2f", b - a }')"
-    echo "example 1 start to exit, $s rep $rep: $seconds s"
+    echo "example 1 start to exit, $s rep $rep: $seconds s$flag"
     echo "ex1 $s $rep $seconds" >>"$results"
   done
 done

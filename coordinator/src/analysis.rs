@@ -9,7 +9,9 @@ use std::path::Path;
 
 /// Complete `out/summary.json` from the coordinator's record and the agents' trajectory files.
 pub fn complete_summary(scenario: &Scenario, out: &Path) -> Result<Summary> {
-    let record = RunRecord::read(&out.join(output::SUMMARY_FILE))?;
+    let mut record = RunRecord::read(&out.join(output::SUMMARY_FILE))?;
+    // Every file is here now.
+    record.private_files_missing.clear();
     let privates = scenario.load_all_private()?;
     let mut outcomes = Vec::new();
     for p in &privates {
