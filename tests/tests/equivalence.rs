@@ -94,3 +94,22 @@ fn quadratic_on_path6_over_zenoh_is_bit_identical() {
         "eq-zenoh-path6",
     );
 }
+
+/// The masked mode over zenoh: the key exchange crosses the network before the first tick
+/// (its random keys make the run differ from the simulator's in the last bits), and the run
+/// still reaches the optimum.
+#[test]
+fn masked_mode_over_zenoh_reaches_the_optimum() {
+    let out = scratch("eq-zenoh-masked");
+    let o = launch(
+        &scenario("quadratic-ring6"),
+        &out,
+        &run_id("eq-zenoh-masked"),
+        &["--transport", "zenoh", "--privacy", "masked", "--quiet"],
+    );
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let s = summary(&out);
+    assert_eq!(s["transport"], "zenoh");
+    assert_eq!(s["ticks"], s["scheduled_ticks"]);
+    assert!(s["max_varpi_error"].as_f64().unwrap() <= 1e-10, "{s}");
+}
