@@ -287,7 +287,7 @@ fn foreign_sessions_on_varpi_or_the_clock_stop_the_run() {
         let key = format!("dptco/{run}/{key_of}");
         let mut intruder = Command::new(bin("zenoh-intruder"));
         intruder.args([&endpoint, &key, kind]);
-        let mut intruder = Proc::spawn(intruder);
+        let intruder = Proc::spawn(intruder);
         let started = Instant::now();
         let Some(status) = launcher.wait_for(Duration::from_secs(5)) else {
             panic!("{case}: the run went on with a foreign publisher on {key}");
