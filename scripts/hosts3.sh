@@ -46,6 +46,10 @@ for b in "$coordinator" "$agent"; do
   [ -x "$b" ] || { echo "hosts3.sh: $b is missing (cargo build --release --bins)" >&2; exit 1; }
 done
 
+if [ ! -f "$scenario/scenario.toml" ]; then
+  echo "hosts3.sh: no scenario at $scenario (expected $scenario/scenario.toml)" >&2
+  exit 2
+fi
 # The number of agents: `agents = N` of the scenario file (the agent ids are 1..N).
 n="$(sed -n 's/^agents *= *\([0-9][0-9]*\).*/\1/p' "$scenario/scenario.toml" | head -n 1)"
 if [ -z "$n" ] || [ "$n" -lt 1 ]; then

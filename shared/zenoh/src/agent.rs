@@ -307,6 +307,14 @@ impl ZenohAgent {
         Ok(())
     }
 
+    /// Tells the coordinator that this agent has the run's end and leaves.
+    fn leave(&self) {
+        let tag = self.last.unwrap_or(Tag::START);
+        if let Err(e) = self.send_done(DoneKind::Leaving, tag, Done::STATUS_OK) {
+            tracing::debug!(agent = self.agent, "cannot say it leaves: {e}");
+        }
+    }
+
     /// Whether every neighbour's initial estimate (and key) has arrived.
     fn gathered(&self) -> bool {
         self.neighbours
@@ -474,8 +482,14 @@ impl AgentPort for ZenohAgent {
                     stage: tick.stage,
                 })
             }
-            Some(TickKind::Stop) => Ok(Command::Stop { k: tick.k }),
-            Some(TickKind::Abort) => Err(self.aborted(tick.k)),
+            Some(TickKind::Stop) => {
+                self.leave();
+                Ok(Command::Stop { k: tick.k })
+            }
+            Some(TickKind::Abort) => {
+                self.leave();
+                Err(self.aborted(tick.k))
+            }
             _ => {
                 let e = self.bad_clock(format!("unexpected tick {tick:?}"));
                 Err(self.failed(e))

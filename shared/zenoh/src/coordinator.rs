@@ -24,9 +24,14 @@ type WaitError = RoundError<ZenohError>;
 /// itself instead of trusting the first send.
 pub(crate) const REPEAT: Duration = Duration::from_millis(100);
 
-/// After `Stop` or `Abort`, how long the coordinator waits for the agents to leave before it
-/// closes its session (which would otherwise cut the message off).
+/// After `Stop`, how long the coordinator waits for the agents to leave before it closes its
+/// session (which would otherwise cut the message off).
 const LINGER: Duration = Duration::from_secs(3);
+
+/// After `Abort`, the same, shorter: an agent that misses the abort still sees the
+/// coordinator's token go. (After a partition the hub's routing can stall on the lost link
+/// until the session closes, so that no leave report gets through and the whole wait passes.)
+const LINGER_AFTER_ABORT: Duration = Duration::from_secs(1);
 
 /// Where each agent is in the run, as the coordinator saw it.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
@@ -35,6 +40,8 @@ struct Member {
     alive: bool,
     /// Its token existed and went away.
     gone: bool,
+    /// It said it leaves (after `Stop` or `Abort`).
+    leaving: bool,
 }
 
 /// The coordinator's end of a networked run.
@@ -216,12 +223,17 @@ impl ZenohCoordinator {
         Ok(())
     }
 
-    /// After `Stop` or `Abort`: waits, at most [`LINGER`], until every agent that joined has
-    /// left, so that closing this session does not cut the message off.
-    fn linger(&mut self) {
-        let until = Instant::now() + LINGER;
-        while self.members.iter().any(|m| m.alive) && Instant::now() < until {
+    /// After `Stop` or `Abort`: waits, at most `limit`, until every agent that joined has
+    /// said it leaves or is gone, so that closing this session does not cut the message off.
+    /// (An agent's own leave report, not its token, ends the wait for it: after a partition
+    /// the hub may remove the tokens of agents that already left only when it closes.)
+    fn linger(&mut self, limit: Duration) {
+        let until = Instant::now() + limit;
+        while self.members.iter().any(|m| m.alive && !m.leaving) && Instant::now() < until {
             match self.next_report(until) {
+                Ok(Some(done)) if done.kind() == Some(DoneKind::Leaving) => {
+                    self.members[done.agent as usize].leaving = true;
+                }
                 Ok(_) | Err(RoundError::Reported { .. }) => {}
                 Err(_) => break,
             }
@@ -253,13 +265,13 @@ impl CoordinatorPort for ZenohCoordinator {
 
     fn stop(&mut self) -> Result<(), ZenohError> {
         self.send(WireTick::stop(self.last_k))?;
-        self.linger();
+        self.linger(LINGER);
         Ok(())
     }
 
     fn abort(&mut self) -> Result<(), ZenohError> {
         self.send(WireTick::abort(self.last_k))?;
-        self.linger();
+        self.linger(LINGER_AFTER_ABORT);
         Ok(())
     }
 }

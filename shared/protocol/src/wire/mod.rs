@@ -176,6 +176,9 @@ pub enum DoneKind {
     Hello = 1,
     /// Start-up: the agent has published its initial estimate and waits for the first tick.
     Ready = 2,
+    /// The agent saw `Stop` or `Abort` and leaves the run (sent by transports whose
+    /// coordinator must keep its end open until every agent has had the message).
+    Leaving = 3,
 }
 
 impl DoneKind {
@@ -185,6 +188,7 @@ impl DoneKind {
             0 => Some(Self::Round),
             1 => Some(Self::Hello),
             2 => Some(Self::Ready),
+            3 => Some(Self::Leaving),
             _ => None,
         }
     }
@@ -287,11 +291,16 @@ mod tests {
         ] {
             assert_eq!(TickKind::from_u32(kind as u32), Some(kind));
         }
-        for kind in [DoneKind::Round, DoneKind::Hello, DoneKind::Ready] {
+        for kind in [
+            DoneKind::Round,
+            DoneKind::Hello,
+            DoneKind::Ready,
+            DoneKind::Leaving,
+        ] {
             assert_eq!(DoneKind::from_u32(kind as u32), Some(kind));
         }
         assert_eq!(TickKind::from_u32(4), None);
-        assert_eq!(DoneKind::from_u32(3), None);
+        assert_eq!(DoneKind::from_u32(4), None);
     }
 
     #[test]
