@@ -453,7 +453,10 @@ async fn supervise(
         exits: exit_tx,
         kill: kill_rx,
         console: console.clone(),
-        placement: args.placement.resolve(scenario.topology.n()),
+        placement: match network {
+            Some(_) => args.placement.resolve_multi_threaded(scenario.topology.n()),
+            None => args.placement.resolve(scenario.topology.n()),
+        },
         scheduling: args.scheduling,
         cpus: placement::run_cpus().context("cannot read this process's cpu affinity")?,
         started: std::cell::Cell::new(0),

@@ -62,6 +62,17 @@ impl Placement {
         }
     }
 
+    /// [`Placement::resolve`] for processes that each run several threads of their own (the
+    /// zenoh transport's runtime): [`Placement::Auto`] leaves them to the scheduler, since
+    /// pinning every thread of seven processes to one core serialises them. Measured: N = 6
+    /// over zenoh, one core costs about 1.8x the scheduler's placement (BENCHMARKS.md, 7).
+    pub fn resolve_multi_threaded(self, agents: usize) -> Placement {
+        match self {
+            Self::Auto => Self::Scheduler,
+            other => other.resolve(agents),
+        }
+    }
+
     /// The core for process `slot` of a run (0 for the coordinator, `1 + index` for agent
     /// `index`) given the allowed cores, or `None` to leave it to the scheduler. Resolve
     /// [`Placement::Auto`] first ([`Placement::resolve`]); unresolved it places like
@@ -241,6 +252,17 @@ fn set_affinity(set: libc::cpu_set_t) -> io::Result<()> {
 
 #[cfg(test)]
 mod tests {
+    #[test]
+    fn auto_leaves_multi_threaded_processes_to_the_scheduler() {
+        for n in [1, 6, 96] {
+            assert_eq!(Placement::Auto.resolve_multi_threaded(n), Placement::Scheduler);
+        }
+        assert_eq!(Placement::Auto.resolve(6), Placement::OneCore);
+        for p in [Placement::OneCore, Placement::Spread, Placement::Scheduler] {
+            assert_eq!(p.resolve_multi_threaded(6), p);
+        }
+    }
+
     use super::*;
 
     #[test]
