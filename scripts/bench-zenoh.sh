@@ -9,9 +9,10 @@
 # Each repetition runs every setting once, one after the other (interleaved), so that a change
 # in the machine's load hits all of them alike. Settings:
 #   netns             scripts/hosts3.sh: zenoh across namespaces A, B, C, agents in thirds
-#   zenoh-loopback    coordinator launch --transport zenoh (the launcher's default placement)
-#   zenoh-loopback-s  the same with --placement scheduler --scheduling normal (unpinned, as
-#                     the netns processes are)
+#   zenoh-loopback    coordinator launch --transport zenoh (the launcher's default placement,
+#                     which leaves zenoh's processes to the scheduler, as the netns ones are)
+#   zenoh-loopback-1  the same with --placement one-core (every process on one core, the
+#                     iceoryx2 default up to 16 agents)
 #   iceoryx2          coordinator launch (the default transport and placement)
 # The round cost is wall_seconds / rounds of the run's summary.json (the coordinator's
 # `us_per_round`). Prints every measurement, then the medians and the ratios to iceoryx2.
@@ -47,7 +48,7 @@ cases=(
   "6|$root/scenarios/quadratic-ring6|"
   "24|$work/ring24|--eps 0.5"
 )
-settings=(netns zenoh-loopback zenoh-loopback-s iceoryx2)
+settings=(netns zenoh-loopback zenoh-loopback-1 iceoryx2)
 
 # A field of the top level of summary.json (the first occurrence of "NAME": VALUE).
 field() {
@@ -65,9 +66,9 @@ run() {
     zenoh-loopback)
       "$coordinator" launch --quiet --force --transport zenoh --scenario "$scenario" \
         --out "$out" "$@" ;;
-    zenoh-loopback-s)
-      "$coordinator" launch --quiet --force --transport zenoh --placement scheduler \
-        --scheduling normal --scenario "$scenario" --out "$out" "$@" ;;
+    zenoh-loopback-1)
+      "$coordinator" launch --quiet --force --transport zenoh --placement one-core \
+        --scenario "$scenario" --out "$out" "$@" ;;
     iceoryx2)
       "$coordinator" launch --quiet --force --scenario "$scenario" --out "$out" "$@" ;;
   esac >"$out.log" 2>&1 || {
