@@ -69,6 +69,17 @@ impl Proc {
         self.stderr.lock().unwrap().clone()
     }
 
+    /// Waits, at most `limit`, until agent `id` has written more than `rows` rows of its
+    /// trajectory in `out` (the run is under way); panics with this process's stderr if it
+    /// does not get there.
+    pub fn wait_for_rows(&self, out: &Path, id: u32, rows: usize, limit: Duration) {
+        assert!(
+            wait_until(limit, || crate::rows_written(out, id) > rows),
+            "the run did not start (agent {id} wrote no more than {rows} rows in {limit:?}): {}",
+            self.stderr()
+        );
+    }
+
     /// The exit status if the process exits within `limit`.
     pub fn wait_for(&mut self, limit: Duration) -> Option<ExitStatus> {
         let end = Instant::now() + limit;

@@ -192,11 +192,7 @@ fn agent_stopped_with_sigstop_hits_the_stage_deadline_and_nothing_remains() {
     let run = run_id("sigstop");
     let _guard = RunGuard(run.clone());
     let mut launcher = Proc::spawn(launch_command(&dir, &out, &run, &slow));
-    assert!(
-        wait_until(LIMIT, || rows_written(&out, 4) > 300),
-        "the run did not start: {}",
-        launcher.stderr()
-    );
+    launcher.wait_for_rows(&out, 4, 300, LIMIT);
     let coordinator = coordinator_pid(&run);
     let victim = agent_pid(&run, 4);
     let others: Vec<i32> = [1, 2, 3, 5, 6]
@@ -274,11 +270,7 @@ fn killed_coordinator_makes_every_agent_exit_within_2_s() {
             Proc::spawn(command)
         })
         .collect();
-    assert!(
-        wait_until(LIMIT, || rows_written(&out, 1) > 200),
-        "the run did not start: {}",
-        coordinator.stderr()
-    );
+    coordinator.wait_for_rows(&out, 1, 200, LIMIT);
     signal(coordinator.pid(), libc::SIGKILL);
     let killed = Instant::now();
     for (agent, id) in agents.iter_mut().zip(IDS) {
@@ -305,11 +297,7 @@ fn killed_coordinator_makes_every_agent_exit_within_2_s() {
     // The same under the launcher.
     let out = scratch("coordinator-kill-launch");
     let mut launcher = Proc::spawn(launch_command(&quad, &out, &run, &["--max-step", "0.002"]));
-    assert!(
-        wait_until(LIMIT, || rows_written(&out, 1) > 200),
-        "the run did not start: {}",
-        launcher.stderr()
-    );
+    launcher.wait_for_rows(&out, 1, 200, LIMIT);
     let agents: Vec<i32> = IDS.iter().map(|&id| agent_pid(&run, id)).collect();
     signal(coordinator_pid(&run), libc::SIGKILL);
     assert!(
@@ -540,11 +528,7 @@ fn foreign_publishers_on_varpi_and_clock_are_refused_and_the_run_is_unaffected()
     let run = run_id("foreign");
     let _guard = RunGuard(run.clone());
     let mut launcher = Proc::spawn(launch_command(&quad, &out, &run, &steps));
-    assert!(
-        wait_until(LIMIT, || rows_written(&out, 1) > 100),
-        "the run did not start: {}",
-        launcher.stderr()
-    );
+    launcher.wait_for_rows(&out, 1, 100, LIMIT);
     {
         let config = dptco_iox::iceoryx_config(&run).unwrap();
         let node = NodeBuilder::new()
@@ -679,11 +663,7 @@ fn leftovers_of_a_crashed_run_are_cleaned_at_the_next_start() {
     let _guard = RunGuard(run.clone());
     let out = scratch("crashed");
     let mut launcher = Proc::spawn(launch_command(&quad, &out, &run, &["--max-step", "0.002"]));
-    assert!(
-        wait_until(LIMIT, || rows_written(&out, 1) > 200),
-        "the run did not start: {}",
-        launcher.stderr()
-    );
+    launcher.wait_for_rows(&out, 1, 200, LIMIT);
     // The launcher first, so that it cleans nothing; then every other process of the run.
     signal(launcher.pid(), libc::SIGKILL);
     for pid in run_pids(&run) {
@@ -731,11 +711,7 @@ fn a_second_launch_with_the_id_of_a_live_run_is_refused_and_the_live_run_is_unaf
     let _guard = RunGuard(run.clone());
     let first = scratch("twice-first");
     let mut launcher = Proc::spawn(launch_command(&quad, &first, &run, &steps));
-    assert!(
-        wait_until(LIMIT, || rows_written(&first, 1) > 100),
-        "the run did not start: {}",
-        launcher.stderr()
-    );
+    launcher.wait_for_rows(&first, 1, 100, LIMIT);
     let second = scratch("twice-second");
     let o = launch(&quad, &second, &run, &steps);
     let stderr = String::from_utf8_lossy(&o.stderr);

@@ -123,11 +123,7 @@ fn killed_agent_stops_the_run_within_2_s_naming_it() {
     let (endpoint, port) = free_endpoint();
     let _guard = RunGuard(run.clone());
     let mut launcher = zenoh_launch(&quad, &out, &run, &endpoint);
-    assert!(
-        wait_until(LIMIT, || rows_written(&out, 3) > 200),
-        "the run did not start: {}",
-        launcher.stderr()
-    );
+    launcher.wait_for_rows(&out, 3, 200, LIMIT);
     let coordinator = coordinator_pid(&run);
     signal(agent_pid(&run, 3), libc::SIGKILL);
     let killed = Instant::now();
@@ -164,11 +160,7 @@ fn stopped_agent_is_found_when_its_lease_expires() {
     let (endpoint, port) = free_endpoint();
     let _guard = RunGuard(run.clone());
     let mut launcher = zenoh_launch(&dir, &out, &run, &endpoint);
-    assert!(
-        wait_until(LIMIT, || rows_written(&out, 4) > 200),
-        "the run did not start: {}",
-        launcher.stderr()
-    );
+    launcher.wait_for_rows(&out, 4, 200, LIMIT);
     let coordinator = coordinator_pid(&run);
     let victim = agent_pid(&run, 4);
     signal(victim, libc::SIGSTOP);
@@ -226,11 +218,7 @@ fn killed_coordinator_makes_every_agent_exit_within_2_s() {
         .iter()
         .map(|&id| agent_run(&quad, &out, &run, id, &endpoint, &key, &[]))
         .collect();
-    assert!(
-        wait_until(LIMIT, || rows_written(&out, 1) > 200),
-        "the run did not start: {}",
-        coordinator.stderr()
-    );
+    coordinator.wait_for_rows(&out, 1, 200, LIMIT);
     signal(coordinator.pid(), libc::SIGKILL);
     let killed = Instant::now();
     for (id, agent) in IDS.iter().zip(&mut agents) {

@@ -255,7 +255,10 @@ mod tests {
     #[test]
     fn auto_leaves_multi_threaded_processes_to_the_scheduler() {
         for n in [1, 6, 96] {
-            assert_eq!(Placement::Auto.resolve_multi_threaded(n), Placement::Scheduler);
+            assert_eq!(
+                Placement::Auto.resolve_multi_threaded(n),
+                Placement::Scheduler
+            );
         }
         assert_eq!(Placement::Auto.resolve(6), Placement::OneCore);
         for p in [Placement::OneCore, Placement::Spread, Placement::Scheduler] {
