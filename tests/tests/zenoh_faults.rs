@@ -69,6 +69,17 @@ fn coordinator_run(scenario: &Path, out: &Path, run: &str, endpoint: &str, key: 
     Proc::spawn(command)
 }
 
+/// Waits until a `coordinator run` says its session is open; panics with its stderr if not.
+fn wait_listening(coordinator: &Proc) {
+    assert!(
+        wait_until(LIMIT, || coordinator
+            .stdout()
+            .contains("dptco-services-ready")),
+        "the coordinator did not open its session: {}",
+        coordinator.stderr()
+    );
+}
+
 /// `agent --id ID` over zenoh, connecting to `endpoint`; `extra` flags last.
 fn agent_run(
     scenario: &Path,
@@ -207,13 +218,7 @@ fn killed_coordinator_makes_every_agent_exit_within_2_s() {
     let (endpoint, port) = free_endpoint();
     let _guard = RunGuard(run.clone());
     let mut coordinator = coordinator_run(&quad, &out, &run, &endpoint, &key);
-    assert!(
-        wait_until(LIMIT, || coordinator
-            .stdout()
-            .contains("dptco-services-ready")),
-        "the coordinator did not open its session: {}",
-        coordinator.stderr()
-    );
+    wait_listening(&coordinator);
     let mut agents: Vec<Proc> = IDS
         .iter()
         .map(|&id| agent_run(&quad, &out, &run, id, &endpoint, &key, &[]))
@@ -348,13 +353,7 @@ fn wrong_endpoint_port_in_use_and_another_wire_version_are_clear_errors() {
     let (endpoint, port) = free_endpoint();
     let _guard = RunGuard(run.clone());
     let mut coordinator = coordinator_run(&dir, &out, &run, &endpoint, &key);
-    assert!(
-        wait_until(LIMIT, || coordinator
-            .stdout()
-            .contains("dptco-services-ready")),
-        "the coordinator did not open its session: {}",
-        coordinator.stderr()
-    );
+    wait_listening(&coordinator);
     let started = Instant::now();
     let mut agents: Vec<Proc> = IDS
         .iter()
