@@ -7,6 +7,8 @@
 //! its neighbours, one row of its own `agent-<id>.csv` per tick. Exit codes: 0 on `Stop`, 1 on
 //! a runtime failure, 2 on bad input (a refused output directory or trajectory file included).
 
+mod delay;
+
 use anyhow::{Context, Result};
 use clap::Parser;
 use dptco_cli::transport::{TransportArgs, TransportKind};
@@ -14,6 +16,7 @@ use dptco_cli::{LogFormat, ScenarioArgs};
 use dptco_engine::engine::AgentEngine;
 use dptco_formats::outdir::{Holder, OutDir};
 use dptco_formats::output::TrajectoryWriter;
+use dptco_formats::pace::Pace;
 use dptco_formats::scenario::Scenario;
 use dptco_iox::Iceoryx2;
 use dptco_privacy::masks::KeyPair;
@@ -49,6 +52,13 @@ struct Cli {
     /// zenoh: the coordinator's endpoint, e.g. `tcp/192.168.1.10:7447`.
     #[arg(long, value_name = "ENDPOINT", required_if_eq("transport", "zenoh"))]
     connect: Option<String>,
+    /// The coordinator's pace (`asfast`, `realtime`, `realtime:SPEED`): a paced clock may
+    /// leave a whole tick's spacing between two ticks, so the agent waits that much longer.
+    #[arg(long, default_value = "asfast", value_name = "PACE")]
+    pace: Pace,
+    /// Tests only: sleep this many microseconds in each stage (a run slowed on purpose).
+    #[arg(long, hide = true, default_value_t = 0)]
+    test_stage_delay_us: u64,
 }
 
 fn main() -> ExitCode {
@@ -130,7 +140,17 @@ fn run_over<T: Transport>(transport: &T, cli: &Cli, setup: Setup) -> Result<()> 
     };
     let connect = Duration::from_millis(spec.runtime.connect_timeout_ms);
     // The next tick may wait for every other agent's stage: allow the stage deadline twice.
-    let tick_wait = Duration::from_millis(spec.runtime.stage_timeout_ms) * 2;
+    let mut tick_wait = Duration::from_millis(spec.runtime.stage_timeout_ms) * 2;
+    // Paced, the clock sleeps until a tick is due: at most the longest tick spacing.
+    if let Some(speed) = cli.pace.speed() {
+        let longest = scenario
+            .schedule()
+            .ticks
+            .iter()
+            .map(|x| x.t_next - x.t)
+            .fold(0.0, f64::max);
+        tick_wait += Duration::from_secs_f64((longest / speed).min(1e6));
+    }
     let stages = spec.schedule.scheme.stages() as u32;
 
     // Masked mode: the key pair comes from the operating system's random source, here at the
@@ -147,9 +167,13 @@ fn run_over<T: Transport>(transport: &T, cli: &Cli, setup: Setup) -> Result<()> 
     } else {
         None
     };
-    let mut port = transport
+    let port = transport
         .open_agent(&cfg, engine.index(), Instant::now() + connect, &options)
         .context("cannot join the run")?;
+    let mut port = delay::Delayed {
+        port,
+        delay: Duration::from_micros(cli.test_stage_delay_us),
+    };
     let id = engine.id();
     tracing::info!(agent = id, neighbours = engine.neighbours().len(), run = %cli.run, masked, transport = ?cli.transport.transport, "connected");
 

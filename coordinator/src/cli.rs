@@ -3,6 +3,7 @@
 use clap::{Args, Parser, Subcommand};
 use dptco_cli::transport::TransportArgs;
 use dptco_cli::{LogFormat, ScenarioArgs};
+use dptco_formats::pace::Pace;
 use dptco_formats::scenario::ScenarioError;
 use dptco_iox::placement::{Placement, Scheduling};
 use dptco_privacy::attack::{StandIn, View};
@@ -81,6 +82,12 @@ pub struct RunArgs {
     /// zenoh: the endpoint to listen on, where the agents connect, e.g. `tcp/0.0.0.0:7447`.
     #[arg(long, value_name = "ENDPOINT", required_if_eq("transport", "zenoh"))]
     pub listen: Option<String>,
+    /// How fast ticks are released: `asfast` (the default, simulated time), `realtime` (tick
+    /// k no earlier than (t_k - t0) wall seconds after the start) or `realtime:SPEED`
+    /// (scenario seconds per wall second). A paced run records its lateness in
+    /// summary.json (`pace`) and `clock.csv`; `[runtime] on_late` decides what a late tick does.
+    #[arg(long, default_value = "asfast", value_name = "PACE")]
+    pub pace: Pace,
 }
 
 /// `coordinator launch`.
@@ -127,6 +134,16 @@ pub struct LaunchArgs {
     /// zenoh: the endpoint the coordinator listens on (default: a free port on 127.0.0.1).
     #[arg(long, value_name = "ENDPOINT")]
     pub listen: Option<String>,
+    /// How fast ticks are released: `asfast` (the default, simulated time), `realtime` (tick
+    /// k no earlier than (t_k - t0) wall seconds after the start) or `realtime:SPEED`
+    /// (scenario seconds per wall second). A paced run records its lateness in
+    /// summary.json (`pace`) and `clock.csv`; `[runtime] on_late` decides what a late tick does.
+    #[arg(long, default_value = "asfast", value_name = "PACE")]
+    pub pace: Pace,
+    /// Tests only: every agent sleeps this many microseconds in each stage, to slow a run
+    /// on purpose.
+    #[arg(long, hide = true, default_value_t = 0)]
+    pub test_stage_delay_us: u64,
 }
 
 /// `coordinator recording`.

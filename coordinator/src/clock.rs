@@ -2,7 +2,8 @@
 //!
 //! It reads the public scenario only (never a private file), creates every service of the run
 //! (iceoryx2) or opens the hub session (zenoh) before the agents connect, runs the protocol's
-//! clock loop (`dptco_protocol::drive::run_clock`) over that transport and writes `summary.json` with the run's public facts (`mode: "processes"`).
+//! clock loop (`dptco_protocol::drive::run_clock`) over that transport and writes `summary.json` with the run's public facts (`mode: "processes"`, and `pace` for a run
+//! paced in real time) and `clock.csv`, its log of when each tick was due, released and completed.
 //! The launcher completes that summary after the run.
 
 use crate::cli::RunArgs;
@@ -10,6 +11,7 @@ use anyhow::{Context, Result};
 use dptco_cli::transport::TransportKind;
 use dptco_engine::clock::Tick;
 use dptco_formats::output::{self, RunRecord};
+use dptco_formats::pace::{self, PaceRecord};
 use dptco_formats::scenario::Scenario;
 use dptco_iox::Iceoryx2;
 use dptco_protocol::drive::{self, ClockOutcome, ClockPlan};
@@ -58,7 +60,15 @@ pub fn run(args: &RunArgs) -> Result<()> {
         connect_timeout: Duration::from_millis(spec.runtime.connect_timeout_ms),
         stage_timeout: Duration::from_millis(spec.runtime.stage_timeout_ms),
         agent_ids: topo.agents(),
+        pace: args.pace,
+        on_late: spec.runtime.on_late,
     };
+    if args.pace.speed().is_some() {
+        // It sleeps until each tick is due: it should wake then, not a scheduler slice later.
+        if let Err(e) = dptco_iox::placement::wake_promptly() {
+            tracing::warn!("cannot set the paced clock's scheduling: {e}");
+        }
+    }
     let horizon = scenario.horizon();
     let progress_every = (schedule.len() / 10).max(1);
     let mut last_progress = Instant::now();
@@ -94,6 +104,26 @@ pub fn run(args: &RunArgs) -> Result<()> {
         outcome.wall_seconds,
         outcome.failure.clone(),
     );
+    record.pace = args.pace.speed().map(|speed| {
+        PaceRecord::from_timings(
+            speed,
+            spec.runtime.on_late,
+            spec.t0,
+            spec.big_t,
+            &outcome.timings,
+        )
+    });
+    pace::write_clock_log(&args.out, &outcome.timings)?;
+    if let Some(p) = &record.pace {
+        tracing::info!(
+            speed = p.speed,
+            max_lateness_ms = 1e3 * p.max_lateness_s,
+            first_late_tick = ?p.first_late_tick,
+            t_kept = p.t_kept,
+            eps_kept = p.eps_kept,
+            "real-time pace"
+        );
+    }
     record.transport = Some(
         match args.transport.transport {
             TransportKind::Iceoryx2 => "iceoryx2",

@@ -472,6 +472,7 @@ async fn supervise(
         a.extend(["--run".into(), run_id.into(), "--out".into(), out.clone()]);
         a.extend(log_format.to_args());
         a.extend(args.transport.to_args());
+        a.extend(["--pace".into(), args.pace.to_string().into()]);
         a.extend(extra);
         a
     };
@@ -508,19 +509,28 @@ async fn supervise(
             .await?;
     }
     let agents = scenario.topology.agents().to_vec();
+    let test_delay: Vec<OsString> = match args.test_stage_delay_us {
+        0 => vec![],
+        us => vec!["--test-stage-delay-us".into(), us.to_string().into()],
+    };
     for &id in &agents {
         children.spawn(
             format!("agent {id}"),
             agent_bin,
-            common(match network {
-                Some(n) => vec![
-                    "--id".into(),
-                    id.to_string().into(),
-                    "--connect".into(),
-                    n.connect.clone().into(),
-                ],
-                None => vec!["--id".into(), id.to_string().into()],
-            }),
+            common(
+                match network {
+                    Some(n) => vec![
+                        "--id".into(),
+                        id.to_string().into(),
+                        "--connect".into(),
+                        n.connect.clone().into(),
+                    ],
+                    None => vec!["--id".into(), id.to_string().into()],
+                }
+                .into_iter()
+                .chain(test_delay.clone())
+                .collect(),
+            ),
             None,
             Role::Round,
         )?;

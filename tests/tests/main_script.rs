@@ -37,7 +37,7 @@ fn ring6_script_runs_example1_and_meets_the_thresholds() {
         out.display()
     );
     assert!(
-        stderr.contains(&replaced) && stderr.contains("agent-6.csv, report/"),
+        stderr.contains(&replaced) && stderr.contains("agent-6.csv, clock.csv, report/"),
         "the second run must say what it replaced: {stderr}"
     );
     let stdout = String::from_utf8_lossy(&o.stdout);

@@ -164,7 +164,7 @@ fn an_earlier_runs_results_are_refused_and_replaced_with_force() {
     let o = launch(&quad, &dir, &refused, &["--quiet"]);
     let err = stderr(&o);
     let expected = format!(
-        "coordinator: error: {}: the output directory holds the results of an earlier run of paper-example2: summary.json, agent-1.csv, agent-2.csv, agent-3.csv, agent-4.csv, agent-5.csv, agent-6.csv; pass --force to replace them",
+        "coordinator: error: {}: the output directory holds the results of an earlier run of paper-example2: summary.json, agent-1.csv, agent-2.csv, agent-3.csv, agent-4.csv, agent-5.csv, agent-6.csv, clock.csv; pass --force to replace them",
         dir.display()
     );
     assert!(err.contains(&expected), "{err}");

@@ -1,7 +1,8 @@
 //! The report's figures, each written as PNG and SVG: positions (Fig. 2), the generator
 //! residual `e_r` and its rate (Fig. 3), tracking errors (Fig. 4), the adaptive states of a
 //! Section VI agent (Fig. 5), the generator error against `t` and `T - t`, and for the data
-//! objectives the training loss and the accuracy or residual norm against `t`.
+//! objectives the training loss and the accuracy or residual norm against `t`, and, where the
+//! coordinator's tick log is present, tick spacing against measured tick latency.
 //!
 //! A figure that does not apply to a run (Fig. 5 without a Section VI agent, positions of
 //! one-dimensional outputs) is skipped with the reason, never drawn empty.
@@ -11,6 +12,7 @@ mod curves;
 mod fit;
 mod plane;
 mod style;
+mod timing;
 
 use crate::data::RunData;
 use crate::error::{NotApplicable, ReportError};
@@ -36,11 +38,13 @@ pub enum Kind {
     TrainingLoss,
     /// Their accuracy (logistic regression) or residual norm (least squares) against `t`.
     ModelQuality,
+    /// Tick spacing against `T - t` next to the measured tick latency (`clock.csv`).
+    TickTiming,
 }
 
 impl Kind {
     /// Every kind, in report order.
-    pub const ALL: [Kind; 7] = [
+    pub const ALL: [Kind; 8] = [
         Kind::Positions,
         Kind::Residual,
         Kind::Tracking,
@@ -48,6 +52,7 @@ impl Kind {
         Kind::GeneratorError,
         Kind::TrainingLoss,
         Kind::ModelQuality,
+        Kind::TickTiming,
     ];
 
     /// File name without extension.
@@ -60,6 +65,7 @@ impl Kind {
             Kind::GeneratorError => "generator-error",
             Kind::TrainingLoss => "training-loss",
             Kind::ModelQuality => "model-quality",
+            Kind::TickTiming => "tick-timing",
         }
     }
 
@@ -73,6 +79,7 @@ impl Kind {
             Kind::GeneratorError => "Generator error against t and T − t",
             Kind::TrainingLoss => "Training loss against t",
             Kind::ModelQuality => "Accuracy or residual norm against t",
+            Kind::TickTiming => "Tick spacing and measured tick latency against T − t",
         }
     }
 }
@@ -145,7 +152,61 @@ pub fn render_all(run: &RunData, dir: &Path) -> Result<Vec<Outcome>, ReportError
     ]
     .into_iter()
     .chain(model_figures(run, dir)?)
+    .chain(tick_timing(run, dir)?)
     .collect())
+}
+
+/// Tick spacing and measured latency, from the coordinator's `clock.csv`; nothing for an
+/// in-process run, which has no wall-clock rounds and no such log.
+fn tick_timing(run: &RunData, dir: &Path) -> Result<Option<Outcome>, ReportError> {
+    use dptco_formats::pace;
+    let path = run.dir.join(pace::CLOCK_LOG_FILE);
+    if !path.exists() {
+        return Ok(None);
+    }
+    let log = match pace::read_clock_log(&path) {
+        Ok(log) if !log.is_empty() => log,
+        Ok(_) => {
+            return Ok(Some(skipped(
+                Kind::TickTiming,
+                &NotApplicable(format!("{} has no tick", path.display())),
+            )))
+        }
+        Err(e) => {
+            return Ok(Some(skipped(
+                Kind::TickTiming,
+                &NotApplicable(e.to_string()),
+            )))
+        }
+    };
+    let r = &run.summary.run;
+    let speed = r.pace.as_ref().map(|p| p.speed);
+    let fig = timing::Timing::new(
+        &r.scenario,
+        &log,
+        r.t0,
+        r.big_t,
+        speed.unwrap_or(1.0),
+        speed.is_some(),
+    );
+    let kept = match &r.pace {
+        Some(p) => format!(
+            " Paced at speed {}: every tick was on time up to t_kept = {} (eps_kept = {:.3e});              the largest lateness was {:.3} ms{}.",
+            p.speed,
+            p.t_kept,
+            p.eps_kept,
+            1e3 * p.max_lateness_s,
+            match p.first_late_tick {
+                Some(k) => format!(", the first late tick {k} (vertical line)"),
+                None => String::new(),
+            }
+        ),
+        None => String::new(),
+    };
+    let caption = format!(
+        "Each tick's spacing t_(k+1) − t_k over the pace's speed (the wall time it may take)          and its measured latency (release to last report, from clock.csv), against          T + t0 − t on log-log axes. With ticks uniform in the natural clock the spacing          shrinks like T − t, so for a given latency there is a last instant the system keeps          up with: where the curves cross.{kept}"
+    );
+    write(Kind::TickTiming, &fig, dir, caption, &[]).map(Some)
 }
 
 /// The training loss and the accuracy or residual norm of a data run; nothing for a run

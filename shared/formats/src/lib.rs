@@ -3,7 +3,7 @@
 //! Topology files and graph mathematics ([`topology`]), the public scenario and the private
 //! agent files ([`scenario`], [`privacy_spec`]), the data files of the data objectives
 //! ([`data_file`], [`data_spec`]), trajectories and summaries ([`output`], written
-//! through [`append_file`]), the output directory's lock and results ([`outdir`]), recordings of wire samples ([`recording`]), scaffolded scenarios
+//! through [`append_file`]), the output directory's lock and results ([`outdir`]), recordings of wire samples ([`recording`]), the real-time pace and the coordinator's tick log ([`pace`]), scaffolded scenarios
 //! ([`scaffold`]), the paper's design conditions evaluated for a scenario ([`conditions`])
 //! and the stability of the generator's step ([`stability`]). Errors name the file and the
 //! field. Built on `dptco-engine`; knows nothing of transports.
@@ -14,6 +14,7 @@ pub mod data_file;
 pub mod data_spec;
 pub mod outdir;
 pub mod output;
+pub mod pace;
 pub mod privacy_spec;
 pub mod recording;
 pub mod scaffold;

@@ -396,6 +396,7 @@ fn result_rank(name: &str, is_dir: bool) -> Option<u8> {
         (SUMMARY_FILE, false) => Some(0),
         _ if csv_of("agent-") => Some(1),
         (recording::FILE_NAME, false) => Some(2),
+        (crate::pace::CLOCK_LOG_FILE, false) => Some(2),
         _ if csv_of("varpi-agent-") => Some(3),
         _ => None,
     }

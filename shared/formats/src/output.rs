@@ -460,6 +460,9 @@ pub struct RunRecord {
     /// centralised fields (`z_star`, errors) are then left out.
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub private_files_missing: Vec<u32>,
+    /// A run paced in real time: how it kept real time (absent at full speed).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub pace: Option<crate::pace::PaceRecord>,
 }
 
 impl RunRecord {
@@ -493,6 +496,7 @@ impl RunRecord {
             scenario_spec: Some(scenario.spec.clone()),
             transport: None,
             private_files_missing: Vec::new(),
+            pace: None,
         }
     }
 

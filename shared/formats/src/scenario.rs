@@ -263,6 +263,10 @@ pub struct RuntimeSpec {
     /// once.
     #[serde(default = "default_lease_ms")]
     pub zenoh_lease_ms: u64,
+    /// A run paced in real time (`--pace realtime`): what a tick that completes after its
+    /// deadline does (`report`, the default: carry on late and report it; `deadline`: stop).
+    #[serde(default)]
+    pub on_late: crate::pace::LatePolicy,
 }
 
 fn default_lease_ms() -> u64 {
@@ -283,6 +287,7 @@ impl Default for RuntimeSpec {
             connect_timeout_ms: default_connect_ms(),
             stage_timeout_ms: default_stage_ms(),
             zenoh_lease_ms: default_lease_ms(),
+            on_late: crate::pace::LatePolicy::default(),
         }
     }
 }

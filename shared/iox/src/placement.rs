@@ -168,6 +168,19 @@ pub fn schedule_self(scheduling: Scheduling) -> io::Result<()> {
     set_policy(scheduling.policy())
 }
 
+/// Prepares the calling process to sleep until deadlines and wake on time (a coordinator
+/// paced in real time): `SCHED_OTHER`, so that on waking it preempts whatever runs on its
+/// core (under `SCHED_BATCH` it would wait for the end of that process's slice, milliseconds
+/// on a loaded core), and a timer slack of 1 ns instead of the default 50 us.
+pub fn wake_promptly() -> io::Result<()> {
+    set_policy(libc::SCHED_OTHER)?;
+    // SAFETY: PR_SET_TIMERSLACK takes one integer argument.
+    if unsafe { libc::prctl(libc::PR_SET_TIMERSLACK, 1 as libc::c_ulong) } != 0 {
+        return Err(io::Error::last_os_error());
+    }
+    Ok(())
+}
+
 /// Makes the process that `command` starts run on `cpus` (none: its affinity is left as it
 /// is) with the scheduling policy `scheduling` (if given), both set between `fork` and
 /// `exec`, so the child runs its first instruction already where and how it should.

@@ -12,6 +12,11 @@
 //! coordinator waits for every report, with a deadline and dead-peer detection, before it
 //! sends the next round. At the last stage of a tick each agent also advances its plant and
 //! hands one trajectory row to its sink.
+//!
+//! Paced in real time ([`ClockPlan::pace`]), the coordinator releases tick `k` no earlier
+//! than `(t_k - t0) / speed` wall seconds after the start-up barrier (it sleeps until then)
+//! and logs when each tick was released and completed ([`ClockOutcome::timings`]); with
+//! [`LatePolicy::Deadline`] the first tick that completes after its deadline stops the run.
 
 use crate::tag::Tag;
 use crate::transport::{AgentPort, Command, CoordinatorPort, RoundError, KEY_LEN};
@@ -19,6 +24,7 @@ use crate::wire::Done;
 use dptco_engine::clock::{Schedule, Tick};
 use dptco_engine::engine::{AgentEngine, EngineError, Row, StageOutcome};
 use dptco_formats::output::Failure;
+use dptco_formats::pace::{LatePolicy, Pace, TickTiming};
 use dptco_privacy::masks::{self, KeyPair, PrivacyError};
 use std::time::{Duration, Instant};
 use thiserror::Error;
@@ -36,6 +42,10 @@ pub struct ClockPlan<'a> {
     pub stage_timeout: Duration,
     /// Agent ids by index, to name agents in messages.
     pub agent_ids: &'a [u32],
+    /// How fast ticks are released: at full speed, or paced in real time.
+    pub pace: Pace,
+    /// Paced runs: what a tick that completes after its deadline does.
+    pub on_late: LatePolicy,
 }
 
 impl ClockPlan<'_> {
@@ -78,8 +88,11 @@ pub struct ClockOutcome {
     pub rounds: usize,
     /// Wall time from the start-up barrier to the end of the last round, in seconds.
     pub wall_seconds: f64,
-    /// Set when an agent stopped the run (it reported an error, died or missed a deadline).
+    /// Set when an agent stopped the run (it reported an error, died or missed a deadline),
+    /// or when a paced tick was late under [`LatePolicy::Deadline`] (agent `u32::MAX`).
     pub failure: Option<Failure>,
+    /// When each completed tick was due, released and completed (the tick log).
+    pub timings: Vec<TickTiming>,
 }
 
 /// Why the coordinator's loop could not run.
@@ -127,7 +140,19 @@ pub fn run_clock<P: CoordinatorPort>(
     let started = Instant::now();
     let (mut ticks, mut rounds) = (0usize, 0usize);
     let mut failure = None;
+    let mut timings = Vec::with_capacity(plan.schedule.ticks.len());
+    let t0 = plan.schedule.ticks.first().map_or(0.0, |x| x.t);
     'run: for tick in &plan.schedule.ticks {
+        let due_s = plan.pace.speed().map(|speed| (tick.t - t0) / speed);
+        if let Some(due) = due_s {
+            // Sleep, never spin: the kernel wakes the coordinator no earlier than asked.
+            let due = started + Duration::from_secs_f64(due);
+            let now = Instant::now();
+            if due > now {
+                std::thread::sleep(due - now);
+            }
+        }
+        let release_s = started.elapsed().as_secs_f64();
         for stage in 0..plan.stages {
             let tag = Tag::new(tick.k, stage);
             port.broadcast(tick, stage).map_err(ClockError::Transport)?;
@@ -149,8 +174,41 @@ pub fn run_clock<P: CoordinatorPort>(
             }
             rounds += 1;
         }
+        let done_s = started.elapsed().as_secs_f64();
+        let timing = TickTiming {
+            k: tick.k,
+            t: tick.t,
+            t_next: tick.t_next,
+            due_s,
+            release_s,
+            done_s,
+            lateness_s: plan
+                .pace
+                .speed()
+                .map(|speed| done_s - (tick.t_next - t0) / speed),
+        };
+        timings.push(timing);
         ticks += 1;
         on_tick(ticks, tick);
+        if timing.is_late() && plan.on_late == LatePolicy::Deadline {
+            let message = format!(
+                "tick {} (t = {:?} to {:?}) completed {:.3} ms after its real-time deadline \
+                 (pace {}); runtime.on_late = \"deadline\" stops the run",
+                tick.k,
+                tick.t,
+                tick.t_next,
+                1e3 * timing.lateness_s.unwrap_or(0.0),
+                plan.pace
+            );
+            tracing::error!(tick = tick.k, "{message}");
+            failure = Some(Failure {
+                agent: u32::MAX,
+                tick: tick.k,
+                stage: plan.stages.saturating_sub(1),
+                message,
+            });
+            break;
+        }
     }
     let wall_seconds = started.elapsed().as_secs_f64();
     if failure.is_some() {
@@ -163,6 +221,7 @@ pub fn run_clock<P: CoordinatorPort>(
         rounds,
         wall_seconds,
         failure,
+        timings,
     })
 }
 

@@ -173,6 +173,8 @@ pub fn run_observed(
         connect_timeout: Duration::ZERO,
         stage_timeout: Duration::ZERO,
         agent_ids: topo.agents(),
+        pace: dptco_formats::pace::Pace::AsFast,
+        on_late: dptco_formats::pace::LatePolicy::Report,
     };
     // The agent's own account of a failure says more than the report the clock received.
     let mut agent_failure: Option<Failure> = None;

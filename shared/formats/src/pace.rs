@@ -1,0 +1,355 @@
+//! The real-time record of a run: the pace the coordinator keeps (`--pace realtime[:SPEED]`),
+//! what happens on a late tick (`[runtime] on_late`), the coordinator's per-tick log
+//! (`clock.csv`: when each tick was due, released and completed) and the summary's `pace`
+//! object computed from it.
+//!
+//! Times in the log are wall seconds since the start-up barrier (every agent ready). Tick `k`
+//! covers `[t_k, t_{k+1}]` of the scenario's time; paced at `SPEED`, it is due (released no
+//! earlier than) `(t_k - t0) / SPEED` and on time if its last round completed by
+//! `(t_{k+1} - t0) / SPEED`. Its lateness is the completion time minus that deadline.
+
+use serde::{Deserialize, Serialize};
+use std::io::Write;
+use std::path::{Path, PathBuf};
+use std::str::FromStr;
+use thiserror::Error;
+
+/// Name of the coordinator's per-tick log in the output directory.
+pub const CLOCK_LOG_FILE: &str = "clock.csv";
+
+/// Header of [`CLOCK_LOG_FILE`].
+pub const CLOCK_LOG_HEADER: &str = "k,t,t_next,due_s,release_s,done_s,lateness_s";
+
+/// How fast the coordinator releases ticks.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub enum Pace {
+    /// Every tick as soon as the previous one completed (simulated time).
+    #[default]
+    AsFast,
+    /// Tick `k` no earlier than `(t_k - t0) / speed` wall seconds after the start.
+    RealTime {
+        /// Scenario seconds per wall second (1 is real time).
+        speed: f64,
+    },
+}
+
+/// A `--pace` value that is not `asfast`, `realtime` or `realtime:SPEED`.
+#[derive(Debug, Clone, PartialEq, Eq, Error)]
+#[error("invalid pace {given:?}: expected `asfast`, `realtime` or `realtime:SPEED` with SPEED a finite number > 0")]
+pub struct PaceError {
+    /// The rejected text.
+    pub given: String,
+}
+
+impl FromStr for Pace {
+    type Err = PaceError;
+
+    fn from_str(s: &str) -> Result<Pace, PaceError> {
+        let err = || PaceError { given: s.into() };
+        match s.split_once(':') {
+            None if s == "asfast" => Ok(Pace::AsFast),
+            None if s == "realtime" => Ok(Pace::RealTime { speed: 1.0 }),
+            Some(("realtime", speed)) => match speed.parse::<f64>() {
+                Ok(speed) if speed.is_finite() && speed > 0.0 => Ok(Pace::RealTime { speed }),
+                _ => Err(err()),
+            },
+            _ => Err(err()),
+        }
+    }
+}
+
+impl std::fmt::Display for Pace {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Pace::AsFast => write!(f, "asfast"),
+            Pace::RealTime { speed } => write!(f, "realtime:{speed:?}"),
+        }
+    }
+}
+
+impl Pace {
+    /// The speed, for a paced run.
+    pub fn speed(&self) -> Option<f64> {
+        match self {
+            Pace::AsFast => None,
+            Pace::RealTime { speed } => Some(*speed),
+        }
+    }
+}
+
+/// `[runtime] on_late`: what a paced run does when a tick completes after its deadline.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum LatePolicy {
+    /// Carry on late and report it in `summary.json` (`pace`).
+    #[default]
+    Report,
+    /// Stop the run with an error at the first late tick.
+    Deadline,
+}
+
+/// One tick of the coordinator's log.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TickTiming {
+    /// Tick number.
+    pub k: u64,
+    /// Start time of the tick.
+    pub t: f64,
+    /// End time of the tick.
+    pub t_next: f64,
+    /// Paced runs: the earliest release, `(t - t0) / speed` wall seconds after the start.
+    pub due_s: Option<f64>,
+    /// When the coordinator broadcast the tick's first round.
+    pub release_s: f64,
+    /// When the tick's last round completed (every agent reported).
+    pub done_s: f64,
+    /// Paced runs: `done_s - (t_next - t0) / speed`; positive is late.
+    pub lateness_s: Option<f64>,
+}
+
+impl TickTiming {
+    /// The tick's wall time, from release to completion.
+    pub fn latency_s(&self) -> f64 {
+        self.done_s - self.release_s
+    }
+
+    /// Whether a paced tick completed after its deadline.
+    pub fn is_late(&self) -> bool {
+        self.lateness_s.is_some_and(|l| l > 0.0)
+    }
+}
+
+/// The summary's `pace` object: how a paced run kept real time.
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+pub struct PaceRecord {
+    /// Scenario seconds per wall second.
+    pub speed: f64,
+    /// What a late tick does (`report` or `deadline`).
+    pub on_late: LatePolicy,
+    /// Largest lateness over the completed ticks, wall seconds (negative: every tick early).
+    pub max_lateness_s: f64,
+    /// The first tick that completed after its deadline, if any.
+    pub first_late_tick: Option<u64>,
+    /// That tick's start time `t_k`.
+    pub first_late_t: Option<f64>,
+    /// The last `t` up to which every tick was on time: the first late tick's `t_k`, or the
+    /// end of the last completed tick when none was late.
+    pub t_kept: f64,
+    /// `(t0 + T - t_kept) / T`: how close to `T` the run kept real time.
+    pub eps_kept: f64,
+}
+
+impl PaceRecord {
+    /// The record of a run paced at `speed`, from its tick log; `t0` and `big_t` are the
+    /// scenario's.
+    pub fn from_timings(
+        speed: f64,
+        on_late: LatePolicy,
+        t0: f64,
+        big_t: f64,
+        timings: &[TickTiming],
+    ) -> PaceRecord {
+        let max_lateness_s = timings
+            .iter()
+            .filter_map(|x| x.lateness_s)
+            .fold(f64::NEG_INFINITY, f64::max);
+        let first_late = timings.iter().find(|x| x.is_late());
+        let t_kept = match first_late {
+            Some(x) => x.t,
+            None => timings.last().map_or(t0, |x| x.t_next),
+        };
+        PaceRecord {
+            speed,
+            on_late,
+            max_lateness_s: if max_lateness_s.is_finite() {
+                max_lateness_s
+            } else {
+                0.0
+            },
+            first_late_tick: first_late.map(|x| x.k),
+            first_late_t: first_late.map(|x| x.t),
+            t_kept,
+            eps_kept: (t0 + big_t - t_kept) / big_t,
+        }
+    }
+}
+
+/// The tick log could not be written or read.
+#[derive(Debug, Error)]
+pub enum ClockLogError {
+    /// The file could not be written or read.
+    #[error("{path}: cannot {action}: {cause}")]
+    Io {
+        /// The file.
+        path: PathBuf,
+        /// `write` or `read`.
+        action: &'static str,
+        /// The cause.
+        cause: std::io::Error,
+    },
+    /// A line is not a tick of the log.
+    #[error("{path}: line {line}: {problem}")]
+    Line {
+        /// The file.
+        path: PathBuf,
+        /// Line number, from 1 (the header).
+        line: usize,
+        /// What is wrong.
+        problem: String,
+    },
+}
+
+fn cell(v: Option<f64>) -> String {
+    v.map(|v| format!("{v:?}")).unwrap_or_default()
+}
+
+/// Writes `timings` as `dir/clock.csv` (shortest round-trip floats; the paced columns are
+/// empty for a run at full speed); returns its path.
+pub fn write_clock_log(dir: &Path, timings: &[TickTiming]) -> Result<PathBuf, ClockLogError> {
+    let path = dir.join(CLOCK_LOG_FILE);
+    let io = |cause| ClockLogError::Io {
+        path: path.clone(),
+        action: "write",
+        cause,
+    };
+    let mut text = String::with_capacity(64 * (timings.len() + 1));
+    text.push_str(CLOCK_LOG_HEADER);
+    text.push('\n');
+    for x in timings {
+        text.push_str(&format!(
+            "{},{:?},{:?},{},{:?},{:?},{}\n",
+            x.k,
+            x.t,
+            x.t_next,
+            cell(x.due_s),
+            x.release_s,
+            x.done_s,
+            cell(x.lateness_s)
+        ));
+    }
+    let mut file = std::fs::File::create(&path).map_err(io)?;
+    file.write_all(text.as_bytes()).map_err(io)?;
+    Ok(path)
+}
+
+/// Reads a tick log written by [`write_clock_log`].
+pub fn read_clock_log(path: &Path) -> Result<Vec<TickTiming>, ClockLogError> {
+    let text = std::fs::read_to_string(path).map_err(|cause| ClockLogError::Io {
+        path: path.to_path_buf(),
+        action: "read",
+        cause,
+    })?;
+    let bad = |line: usize, problem: String| ClockLogError::Line {
+        path: path.to_path_buf(),
+        line,
+        problem,
+    };
+    let mut lines = text.lines();
+    if lines.next() != Some(CLOCK_LOG_HEADER) {
+        return Err(bad(1, format!("expected the header {CLOCK_LOG_HEADER:?}")));
+    }
+    let mut out = Vec::new();
+    for (i, l) in lines.enumerate() {
+        let line = i + 2;
+        let cells: Vec<&str> = l.split(',').collect();
+        if cells.len() != 7 {
+            return Err(bad(line, format!("{} cells instead of 7", cells.len())));
+        }
+        let num = |c: usize| -> Result<f64, ClockLogError> {
+            cells[c]
+                .parse::<f64>()
+                .map_err(|e| bad(line, format!("cell {}: {e}", c + 1)))
+        };
+        let opt = |c: usize| -> Result<Option<f64>, ClockLogError> {
+            if cells[c].is_empty() {
+                Ok(None)
+            } else {
+                num(c).map(Some)
+            }
+        };
+        out.push(TickTiming {
+            k: cells[0]
+                .parse()
+                .map_err(|e| bad(line, format!("cell 1: {e}")))?,
+            t: num(1)?,
+            t_next: num(2)?,
+            due_s: opt(3)?,
+            release_s: num(4)?,
+            done_s: num(5)?,
+            lateness_s: opt(6)?,
+        });
+    }
+    Ok(out)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn pace_values_parse() {
+        assert_eq!("asfast".parse(), Ok(Pace::AsFast));
+        assert_eq!("realtime".parse(), Ok(Pace::RealTime { speed: 1.0 }));
+        assert_eq!("realtime:0.5".parse(), Ok(Pace::RealTime { speed: 0.5 }));
+        for bad in [
+            "",
+            "real",
+            "realtime:",
+            "realtime:0",
+            "realtime:-1",
+            "realtime:inf",
+        ] {
+            let e = bad.parse::<Pace>().unwrap_err().to_string();
+            assert!(e.contains("realtime:SPEED"), "{e}");
+        }
+        let p: Pace = "realtime:2".parse().unwrap();
+        assert_eq!(p.to_string().parse(), Ok(p));
+    }
+
+    fn timing(k: u64, t: f64, t_next: f64, done_s: f64) -> TickTiming {
+        TickTiming {
+            k,
+            t,
+            t_next,
+            due_s: Some(t),
+            release_s: t,
+            done_s,
+            lateness_s: Some(done_s - t_next),
+        }
+    }
+
+    #[test]
+    fn the_record_names_the_first_late_tick() {
+        let log = [
+            timing(0, 0.0, 0.5, 0.1),
+            timing(1, 0.5, 0.8, 0.9),
+            timing(2, 0.8, 0.9, 0.85),
+        ];
+        let r = PaceRecord::from_timings(1.0, LatePolicy::Report, 0.0, 1.0, &log);
+        assert_eq!(r.first_late_tick, Some(1));
+        assert_eq!(r.first_late_t, Some(0.5));
+        assert_eq!(r.t_kept, 0.5);
+        assert!((r.eps_kept - 0.5).abs() < 1e-15);
+        assert!((r.max_lateness_s - 0.1).abs() < 1e-12);
+        let on_time = PaceRecord::from_timings(1.0, LatePolicy::Report, 0.0, 1.0, &log[..1]);
+        assert_eq!(on_time.first_late_tick, None);
+        assert_eq!(on_time.t_kept, 0.5);
+    }
+
+    #[test]
+    fn the_log_reads_back() {
+        let dir = std::env::temp_dir().join(format!("dptco-clocklog-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let mut log = vec![timing(0, 0.0, 0.5, 0.1), timing(1, 0.5, 0.8, 0.9)];
+        log[1].due_s = None;
+        log[1].lateness_s = None;
+        let path = write_clock_log(&dir, &log).unwrap();
+        assert_eq!(read_clock_log(&path).unwrap(), log);
+        std::fs::write(&path, "k,t\n").unwrap();
+        assert!(read_clock_log(&path)
+            .unwrap_err()
+            .to_string()
+            .contains("header"));
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+}
