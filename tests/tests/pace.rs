@@ -279,3 +279,50 @@ fn a_bad_pace_is_refused_naming_the_flag() {
     );
     assert_nothing_left(&run, "after a refused pace");
 }
+
+#[test]
+fn a_paced_run_over_zenoh_releases_no_tick_early_and_matches_the_simulator() {
+    let _serial = serial();
+    let out = scratch("pace-zenoh");
+    let run = run_id("pacez");
+    let o = launch(
+        &scenario("quadratic-ring6"),
+        &out,
+        &run,
+        &[
+            "--quiet",
+            "--pace",
+            "realtime:2",
+            "--eps",
+            "0.05",
+            "--transport",
+            "zenoh",
+        ],
+    );
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let s = summary(&out);
+    assert_eq!(s["transport"], "zenoh");
+    let log = log_of(&out);
+    assert_never_early(&log, f(&s, "t0"), 2.0);
+    assert_pace_follows_from_log(&s["pace"], &log, f(&s, "t0"), f(&s, "T"));
+    let sim = scratch("pace-zenoh-sim");
+    simulate(&scenario("quadratic-ring6"), &sim, &["--eps", "0.05"]);
+    assert_bit_identical(&sim, &out);
+}
+
+#[test]
+fn an_unknown_late_policy_is_refused_naming_the_file_and_the_choices() {
+    let dir = scenario_copy("quadratic-ring6", "pace-bad-policy");
+    let file = dir.join("scenario.toml");
+    let text = std::fs::read_to_string(&file).unwrap();
+    std::fs::write(&file, format!("{text}\n[runtime]\non_late = \"stop\"\n")).unwrap();
+    let out = scratch("pace-bad-policy-out");
+    let run = run_id("badpolicy");
+    let o = launch(&dir, &out, &run, &["--pace", "realtime"]);
+    let stderr = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(2), "{stderr}");
+    for word in ["scenario.toml", "on_late", "`report`", "`deadline`"] {
+        assert!(stderr.contains(word), "`{word}` missing: {stderr}");
+    }
+    assert_nothing_left(&run, "after a refused late policy");
+}
