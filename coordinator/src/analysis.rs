@@ -71,6 +71,21 @@ pub fn table(summary: &Summary) -> String {
         summary.run.rounds,
         summary.run.wall_seconds
     ));
+    if let Some(p) = &summary.run.pace {
+        s.push_str(&format!(
+            "pace realtime:{:?}   on time up to t_kept = {} (eps_kept = {:.3e})   late ticks {} of {}{}   max lateness {:.3} ms\n",
+            p.speed,
+            p.t_kept,
+            p.eps_kept,
+            p.late_ticks,
+            summary.run.ticks,
+            match (p.first_late_tick, p.first_late_t) {
+                (Some(k), Some(t)) => format!(", the first {k} at t = {t}"),
+                _ => String::new(),
+            },
+            1e3 * p.max_lateness_s
+        ));
+    }
     s
 }
 

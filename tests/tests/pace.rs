@@ -76,6 +76,8 @@ fn assert_pace_follows_from_log(pace: &Value, log: &[TickTiming], t0: f64, big_t
         "{pace}"
     );
     assert_eq!(pace["first_late_t"].as_f64(), first.map(|x| x.t), "{pace}");
+    let late = log.iter().filter(|x| x.lateness_s.unwrap() > 0.0).count();
+    assert_eq!(pace["late_ticks"].as_u64(), Some(late as u64), "{pace}");
     assert_eq!(f(pace, "t_kept"), t_kept, "{pace}");
     let eps = (t0 + big_t - t_kept) / big_t;
     assert!((f(pace, "eps_kept") - eps).abs() < 1e-15, "{pace}");

@@ -132,6 +132,9 @@ pub struct PaceRecord {
     pub first_late_tick: Option<u64>,
     /// That tick's start time `t_k`.
     pub first_late_t: Option<f64>,
+    /// How many of the completed ticks were late (a run carries on late under `report`).
+    #[serde(default)]
+    pub late_ticks: usize,
     /// The last `t` up to which every tick was on time: the first late tick's `t_k`, or the
     /// end of the last completed tick when none was late.
     pub t_kept: f64,
@@ -168,6 +171,7 @@ impl PaceRecord {
             },
             first_late_tick: first_late.map(|x| x.k),
             first_late_t: first_late.map(|x| x.t),
+            late_ticks: timings.iter().filter(|x| x.is_late()).count(),
             t_kept,
             eps_kept: (t0 + big_t - t_kept) / big_t,
         }
@@ -328,6 +332,7 @@ mod tests {
         let r = PaceRecord::from_timings(1.0, LatePolicy::Report, 0.0, 1.0, &log);
         assert_eq!(r.first_late_tick, Some(1));
         assert_eq!(r.first_late_t, Some(0.5));
+        assert_eq!(r.late_ticks, 1);
         assert_eq!(r.t_kept, 0.5);
         assert!((r.eps_kept - 0.5).abs() < 1e-15);
         assert!((r.max_lateness_s - 0.1).abs() < 1e-12);
