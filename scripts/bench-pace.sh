@@ -63,7 +63,7 @@ for n in 24 96; do
   topo="$root/topologies/ring$n.toml"
   [ "$n" = 96 ] && topo="$out/ring96.toml"
   rm -rf "$out/scen$n"
-  "$coordinator" scaffold --topology "$topo" --seed 1 --out "$out/scen$n" >/dev/null
+  "$coordinator" scaffold --topology "$topo" --seed 1 --out "$out/scen$n" >/dev/null 2>&1
   launch "$out/n$n" --scenario "$out/scen$n" --eps 0.5
 done
 echo "load average after: $(cut -d' ' -f1-3 /proc/loadavg)"
