@@ -1,15 +1,22 @@
 //! Independent centralised solver for `z* = argmin sum_i f_i(z)`, used only after a run to
 //! judge it (it needs every private objective, so no agent ever runs it).
 //!
-//! Damped Newton on `F(z) = sum_i f_i(z)`. A full Newton step is taken whenever it lowers
-//! `||grad F||` or `F`; otherwise the step is halved until `F` decreases enough (Armijo).
+//! Damped Newton on `F(z) = sum_i f_i(z)`. A full Newton step is taken whenever it halves
+//! `||grad F||` or lowers `F` enough; otherwise the step is halved until `F` decreases enough (Armijo).
 //! Near the optimum `F` changes by less than its rounding error, so judging steps by `F`
-//! alone would stall there; the gradient norm still resolves progress. The iteration stops
-//! when `||grad F||` is at rounding level relative to the sum of the agents' gradient norms,
-//! or when a full step no longer lowers it. For quadratic families the first Newton step
+//! alone would stall there; the gradient norm still resolves progress. Full steps continue
+//! while they lower `||grad F||` once it is at rounding level relative to the sum of
+//! the agents' gradient norms (a few steps of iterative refinement: the first step's
+//! rounding error grows with the distance it travels); the iteration stops when a full step
+//! no longer lowers `||grad F||` or the gradient is exactly zero. The gradient is evaluated
+//! and summed in double-double precision ([`crate::refine`]), so the refinement resolves `z`
+//! to its last bits even where the agents' gradients are large against the Hessian. The property tests
+//! (`tests/solver_optima.rs`) hold it to `|z* - z_true| <= 1e-15 (1 + |z_true|)` on
+//! problems of every family whose optimum is exact by construction. For quadratic families the first Newton step
 //! solves `sum_i H_i (z - b_i) = 0` exactly: that is the closed form, reached in one step.
 
 use crate::objective::Objective;
+use crate::refine::{self, Dd};
 use nalgebra::{DMatrix, DVector};
 
 /// Result of the centralised solve.
@@ -26,6 +33,14 @@ pub struct Optimum {
 /// Relative gradient norm (against `sum_i ||grad f_i||`) at which the iteration stops.
 const RELATIVE_TOLERANCE: f64 = 1e-15;
 
+/// Newton iterations at most.
+const MAX_ITERATIONS: usize = 200;
+
+/// Full Newton steps taken after the gradient reached [`RELATIVE_TOLERANCE`], as long as
+/// each lowers `||grad F||` (iterative refinement: the step's own rounding error, which
+/// grows with the distance travelled, is corrected by the next step).
+const MAX_REFINEMENTS: usize = 8;
+
 /// Relative gradient norm below which a stalled iteration still counts as converged.
 const ACCEPTED: f64 = 1e-11;
 
@@ -37,22 +52,25 @@ fn total(objectives: &[Objective], z: &[f64]) -> f64 {
     objectives.iter().map(|f| f.value(z)).sum()
 }
 
-/// `sum_i grad f_i(z)` and `sum_i ||grad f_i(z)||`, the scale its rounding error grows with.
+/// `sum_i grad f_i(z)`, summed in double-double precision and rounded once, and
+/// `sum_i ||grad f_i(z)||`, the scale its `f64` rounding error would grow with.
 fn total_gradient(objectives: &[Objective], z: &[f64]) -> (DVector<f64>, f64) {
     let m = z.len();
-    let mut g = DVector::zeros(m);
+    let mut g = vec![Dd::ZERO; m];
     let mut scale = 0.0;
-    let mut gi = vec![0.0; m];
     for f in objectives {
-        f.gradient(z, &mut gi);
+        let gi = refine::gradient(f, z);
         let mut n2 = 0.0;
         for k in 0..m {
-            g[k] += gi[k];
-            n2 += gi[k] * gi[k];
+            g[k] = g[k].plus(gi[k]);
+            n2 += gi[k].hi * gi[k].hi;
         }
         scale += n2.sqrt();
     }
-    (g, scale)
+    (
+        DVector::from_iterator(m, g.iter().map(|x| x.value())),
+        scale,
+    )
 }
 
 fn relative(gn: f64, scale: f64) -> f64 {
@@ -70,9 +88,12 @@ pub fn solve(objectives: &[Objective], start: &[f64]) -> Option<Optimum> {
     let m = start.len();
     let mut z = start.to_vec();
     let (mut g, mut scale) = total_gradient(objectives, &z);
-    for it in 0..200 {
+    // Full steps taken since the gradient reached rounding level: iterative refinement.
+    let mut refinements = 0;
+    for it in 0..MAX_ITERATIONS {
         let gn = g.norm();
-        if relative(gn, scale) <= RELATIVE_TOLERANCE {
+        let converged = relative(gn, scale) <= RELATIVE_TOLERANCE;
+        if gn == 0.0 || refinements >= MAX_REFINEMENTS {
             return Some(Optimum {
                 z,
                 gradient_norm: gn,
@@ -86,22 +107,37 @@ pub fn solve(objectives: &[Objective], start: &[f64]) -> Option<Optimum> {
         let step = h.cholesky()?.solve(&(-&g));
         let full: Vec<f64> = z.iter().zip(step.iter()).map(|(z, d)| z + d).collect();
         let (g_full, scale_full) = total_gradient(objectives, &full);
-        let f0 = total(objectives, &z);
-        let f_full = total(objectives, &full);
-        if g_full.norm() < gn || (f_full < f0 && f_full <= f0 + 1e-4 * g.dot(&step)) {
+        // A full step is kept if it halves the gradient norm (sufficient decrease: a mere
+        // decrease lets Newton oscillate between mirror points of a nonquadratic F), or, at
+        // rounding level, if it lowers it at all.
+        let gn_full = g_full.norm();
+        if gn_full <= 0.5 * gn || (converged && gn_full < gn) {
             z = full;
             (g, scale) = (g_full, scale_full);
+            if converged {
+                refinements += 1;
+            }
             continue;
         }
-        // The full step lowers neither F nor ||grad F||: near the optimum that is rounding,
-        // far from it the step is too long.
+        // The full step does not lower ||grad F||: at the optimum that is rounding (the
+        // gradient's own noise), far from it the step may be too long.
         let z_norm = DVector::from_column_slice(&z).norm();
-        if relative(gn, scale) <= ACCEPTED || step.norm() <= STEP_FLOOR * (1.0 + z_norm) {
+        if converged
+            || relative(gn, scale) <= ACCEPTED
+            || step.norm() <= STEP_FLOOR * (1.0 + z_norm)
+        {
             return Some(Optimum {
                 z,
                 gradient_norm: gn,
                 iterations: it,
             });
+        }
+        let f0 = total(objectives, &z);
+        let f_full = total(objectives, &full);
+        if f_full < f0 && f_full <= f0 + 1e-4 * g.dot(&step) {
+            z = full;
+            (g, scale) = (g_full, scale_full);
+            continue;
         }
         let mut lambda = 0.5;
         loop {
@@ -125,7 +161,7 @@ pub fn solve(objectives: &[Objective], start: &[f64]) -> Option<Optimum> {
     (relative(gn, scale) <= ACCEPTED).then_some(Optimum {
         z,
         gradient_norm: gn,
-        iterations: 200,
+        iterations: MAX_ITERATIONS,
     })
 }
 
