@@ -663,6 +663,45 @@ fn initial_multipliers_that_do_not_sum_to_zero_are_refused() {
     );
 }
 
+/// A quasi-steady ratio at which `f64` would resolve the neglected term, and a formation
+/// objective whose `initial_output` is not the plant's `x0[0]`.
+#[test]
+fn a_resolvable_quasi_steady_ratio_and_an_initial_output_off_the_plant_are_refused() {
+    let dir = scenario_copy("paper-example1", "bad-qss");
+    let file = dir.join("private/agent-3.toml");
+    edit(&file, "psi = 1.0", "psi = 1.0\nqss_ratio = 1e12");
+    refused(
+        "qss_ratio = 1e12",
+        &dir,
+        &[],
+        &[
+            file.to_str().unwrap(),
+            "field `controller.qss_ratio`",
+            "O(1/qss_ratio)",
+            "2.2e-16",
+        ],
+    );
+
+    let dir = scenario_copy("paper-example1", "bad-y0");
+    let file = dir.join("private/agent-2.toml");
+    edit(
+        &file,
+        "initial_output = [2.0, 2.0]",
+        "initial_output = [2.0, 2.5]",
+    );
+    refused(
+        "initial_output != x0[0]",
+        &dir,
+        &[],
+        &[
+            file.to_str().unwrap(),
+            "field `objective.initial_output`",
+            "plant.x0[0]",
+            "[2.0, 2.5]",
+        ],
+    );
+}
+
 #[test]
 fn other_bad_public_fields_and_flags_are_refused() {
     let cases: &[(&str, &str, &str, &[&str])] = &[

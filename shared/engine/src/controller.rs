@@ -26,7 +26,8 @@ pub enum Controller {
         #[serde(default = "one")]
         psi: f64,
         /// Switch the `s~` loop to its quasi-steady state once its rate exceeds
-        /// `qss_ratio * mu^2` (see `tracking`). Default `1e20`.
+        /// `qss_ratio * mu^2` (see `tracking`). Default `1e20`, at least
+        /// [`MIN_QSS_RATIO`].
         #[serde(default = "default_qss_ratio")]
         qss_ratio: f64,
     },
@@ -52,6 +53,13 @@ fn one() -> f64 {
 fn default_qss_ratio() -> f64 {
     1e20
 }
+
+/// The smallest `qss_ratio` accepted. The quasi-steady switch neglects `s~'`, a term of
+/// relative size `O(mu^2 / A) <= 1 / qss_ratio` against the loop's restoring term (see
+/// `tracking`); it must stay far below `f64` resolution (`f64::EPSILON = 2.2e-16`, half an
+/// ulp is `1.1e-16`) for the switch to be invisible in the results: `1 / 1e18 = 1e-18` is
+/// about `EPSILON / 220`.
+pub const MIN_QSS_RATIO: f64 = 1e18;
 
 /// What is wrong with a controller: the field and the problem.
 #[derive(Debug, Clone, PartialEq)]
@@ -116,8 +124,13 @@ impl Controller {
                 if !psi.is_finite() {
                     return Err(problem("psi", "must be finite"));
                 }
-                if !(qss_ratio.is_finite() && *qss_ratio >= 1.0) {
-                    return Err(problem("qss_ratio", "must be finite and at least 1"));
+                if !(qss_ratio.is_finite() && *qss_ratio >= MIN_QSS_RATIO) {
+                    return Err(problem(
+                        "qss_ratio",
+                        format!(
+                            "is {qss_ratio:e}, below {MIN_QSS_RATIO:e}: the quasi-steady switch neglects a term of relative size O(1/qss_ratio), which must stay far below f64 resolution (epsilon = 2.2e-16); use qss_ratio >= {MIN_QSS_RATIO:e} (neglected term <= 1e-18, about epsilon / 220)"
+                        ),
+                    ));
                 }
                 Ok(())
             }
@@ -190,5 +203,25 @@ mod tests {
             theta_hat0: 1.0,
         };
         assert_eq!(a.validate(3).unwrap_err().field, "sigma");
+    }
+
+    #[test]
+    fn a_quasi_steady_ratio_that_f64_would_resolve_is_refused() {
+        let with = |q: f64| Controller::RobustSliding {
+            k: vec![2.0],
+            v: 6.0,
+            psi: 1.0,
+            qss_ratio: q,
+        };
+        for q in [1.0, 1e12, 1e17, 9.99e17, f64::NAN, f64::INFINITY] {
+            let e = with(q).validate(2).unwrap_err();
+            assert_eq!(e.field, "qss_ratio", "{q}");
+            assert!(e.problem.contains("O(1/qss_ratio)"), "{}", e.problem);
+            assert!(e.problem.contains("2.2e-16"), "{}", e.problem);
+        }
+        for q in [MIN_QSS_RATIO, 1e20, 1e30] {
+            assert!(with(q).validate(2).is_ok(), "{q}");
+        }
+        assert_eq!(default_qss_ratio(), 1e20);
     }
 }

@@ -34,7 +34,10 @@ pub enum Objective {
         source: Vec<f64>,
         /// Formation offset `omega_i`.
         offset: Vec<f64>,
-        /// The robot's initial position `y_i(t0)`.
+        /// The robot's initial position `y_i(t0)`. Left out of a private file, it is the
+        /// plant's `x0[0]` (the file layer fills it in and refuses a written value that
+        /// differs from `x0[0]`).
+        #[serde(default)]
         initial_output: Vec<f64>,
     },
     /// Example 2's `exp((z - zd2)' P (z - zd2)) + (z - zd1)' Q (z - zd1) + delta`.

@@ -20,7 +20,10 @@
 //! input is the equivalent control that keeps `x_m' + pi = r'/B`, and `s~ = -(u + pi) /
 //! ((v + psi^2 + 1) sign(k1) alpha_s + B^{-1} delta_s)`. The neglected term is `s~'` itself,
 //! whose relative size is `O(mu^2 / A) <= 1/qss_ratio`; a test bounds the difference against
-//! the full integration where both are possible.
+//! the full integration where both are possible. Values below
+//! [`crate::controller::MIN_QSS_RATIO`] (`1e18`) are refused: there `1/qss_ratio` would not be
+//! far below `f64` resolution (`epsilon = 2.2e-16`), and the switch would visibly change the
+//! closed loop (at `qss_ratio = 1` the relative change of `u` reaches 6.5).
 
 use crate::clock::NaturalClock;
 use crate::controller::Controller;

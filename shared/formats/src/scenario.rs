@@ -755,6 +755,8 @@ impl Scenario {
             }
             None => parse(file, text)?,
         };
+        let mut private = private;
+        derive_initial_output(&mut private);
         self.validate_private(file, id, &private)?;
         Ok(private)
     }
@@ -807,6 +809,7 @@ impl Scenario {
         p.controller
             .validate(p.plant.order())
             .map_err(|e| invalid(file, format!("controller.{}", e.field), e.problem))?;
+        check_initial_output(file, p)?;
         let g = &self.spec.gains;
         let need = |gain: Option<GainFn>, name: &str| match gain {
             Some(_) => Ok(()),
@@ -826,6 +829,37 @@ impl Scenario {
             _ => return Err(invalid(file, "controller.design", "does not fit the plant model (none/none, chain or euler-lagrange-2link with robust-sliding, strict-feedback with adaptive-backstepping)")),
         }
         Ok(())
+    }
+}
+
+/// A formation objective without `initial_output` takes the plant's `x0[0]`, the robot's
+/// actual `y_i(t0)` that the paper's `f_i` uses.
+fn derive_initial_output(p: &mut PrivateSpec) {
+    if let Objective::Formation { initial_output, .. } = &mut p.objective {
+        if initial_output.is_empty() {
+            if let Some(y0) = p.plant.x0().first() {
+                *initial_output = y0.clone();
+            }
+        }
+    }
+}
+
+/// A formation objective's `initial_output` must be the plant's `x0[0]`: the paper's `f_i`
+/// uses the robot's actual `y_i(t0)`, so editing one without the other would silently change
+/// the problem.
+fn check_initial_output(file: &Path, p: &PrivateSpec) -> Result<(), ScenarioError> {
+    let Objective::Formation { initial_output, .. } = &p.objective else {
+        return Ok(());
+    };
+    match p.plant.x0().first() {
+        Some(y0) if y0 != initial_output => Err(invalid(
+            file,
+            "objective.initial_output",
+            format!(
+                "is {initial_output:?} but plant.x0[0], the robot's initial output y(t0), is {y0:?}: the formation objective uses the robot's actual y(t0); make them equal, or leave objective.initial_output out to take plant.x0[0]"
+            ),
+        )),
+        _ => Ok(()),
     }
 }
 

@@ -4,8 +4,9 @@
 //! anything `f64` can integrate; once `A / mu^2` passes `qss_ratio` the loop runs on the
 //! quasi-steady state `s~' = 0`. The neglected term is `s~'` itself, whose size relative to
 //! the loop's restoring term is `O(mu^2 / A) <= 1 / qss_ratio`. Switching at `qss_ratio =
-//! 1e12` instead of the default `1e20` therefore perturbs the closed loop by a relative
-//! `1e-12` from the earlier switch on, on top of the local integrator's own tolerance
+//! 1e18` (the smallest accepted: `1e-18` is far below `f64`'s resolution) instead of the
+//! default `1e20` therefore perturbs the closed loop by a relative `1e-18` from the earlier
+//! switch on, on top of the local integrator's own tolerance
 //! (`rtol = 1e-10`), which the full loop spends on `s~` and the quasi-steady one does not.
 //! The bounds checked, at every tick after the earlier switch:
 //!
@@ -117,7 +118,7 @@ fn gaps_along_the_run(a: &QssRun, b: &QssRun, i: usize) -> Gaps {
 #[test]
 fn an_earlier_switch_changes_the_outputs_by_far_less_than_their_error() {
     let default = example1_with_qss_ratio(None);
-    let early = example1_with_qss_ratio(Some("1e12"));
+    let early = example1_with_qss_ratio(Some("1e18"));
     for eps_end in [1e-2, 1e-4] {
         let a = run_recording_switch(&default, eps_end);
         let b = run_recording_switch(&early, eps_end);
@@ -125,12 +126,12 @@ fn an_earlier_switch_changes_the_outputs_by_far_less_than_their_error() {
             let (ta, tb) = (a.switched_at[i].unwrap(), b.switched_at[i].unwrap());
             assert!(
                 tb < ta,
-                "agent {i}: qss_ratio = 1e12 must switch before 1e20 ({tb} vs {ta})"
+                "agent {i}: qss_ratio = 1e18 must switch before 1e20 ({tb} vs {ta})"
             );
             let diff = distance(&a.outputs[i], &b.outputs[i]);
             let de = (a.errors[i] - b.errors[i]).abs();
             println!(
-                "eps = {eps_end:e}, agent {i}: switch at {ta} (1e20) and {tb} (1e12); output error {:e}; output difference {diff:e}",
+                "eps = {eps_end:e}, agent {i}: switch at {ta} (1e20) and {tb} (1e18); output error {:e}; output difference {diff:e}",
                 a.errors[i]
             );
             assert!(

@@ -250,3 +250,67 @@ fn a_controller_needing_a_missing_gain_is_refused() {
     );
     assert_names(&privates_refused(&dir), &file, "`gains.alpha_xi`", &[]);
 }
+
+/// `qss_ratio` below `1e18` would let the quasi-steady switch neglect a term that `f64`
+/// resolves (relative size `1/qss_ratio` against `epsilon = 2.2e-16`).
+#[test]
+fn a_quasi_steady_ratio_that_f64_resolves_is_refused() {
+    for q in ["1.0", "1e12", "1e17"] {
+        let dir = copy_scenario("paper-example1");
+        let file = dir.join("private/agent-2.toml");
+        edit(&file, "psi = 1.0", &format!("psi = 1.0\nqss_ratio = {q}"));
+        assert_names(
+            &privates_refused(&dir),
+            &file,
+            "`controller.qss_ratio`",
+            &["O(1/qss_ratio)", "2.2e-16", "1e18"],
+        );
+    }
+    let dir = copy_scenario("paper-example1");
+    let file = dir.join("private/agent-2.toml");
+    edit(&file, "psi = 1.0", "psi = 1.0\nqss_ratio = 1e18");
+    assert!(load(dir.path(), &Overrides::default())
+        .load_all_private()
+        .is_ok());
+}
+
+/// A formation objective's `initial_output` must be the plant's `x0[0]`; left out, it is
+/// taken from it.
+#[test]
+fn an_initial_output_other_than_the_plants_x0_is_refused_and_a_missing_one_derived() {
+    let dir = copy_scenario("paper-example1");
+    let file = dir.join("private/agent-1.toml");
+    edit(
+        &file,
+        "x0 = [[1.0, 1.0], [1.0, 1.0]]",
+        "x0 = [[1.5, 1.0], [1.0, 1.0]]",
+    );
+    assert_names(
+        &privates_refused(&dir),
+        &file,
+        "`objective.initial_output`",
+        &[
+            "[1.0, 1.0]",
+            "plant.x0[0]",
+            "[1.5, 1.0]",
+            "leave objective.initial_output out",
+        ],
+    );
+
+    let dir = copy_scenario("paper-example1");
+    let file = dir.join("private/agent-1.toml");
+    edit(&file, "initial_output = [1.0, 1.0]         # y(t0)\n", "");
+    edit(
+        &file,
+        "x0 = [[1.0, 1.0], [1.0, 1.0]]",
+        "x0 = [[1.5, 1.0], [1.0, 1.0]]",
+    );
+    let scenario = load(dir.path(), &Overrides::default());
+    let p = scenario.load_private(1).expect("derived from x0[0]");
+    match p.objective {
+        dptco_engine::objective::Objective::Formation { initial_output, .. } => {
+            assert_eq!(initial_output, vec![1.5, 1.0])
+        }
+        other => panic!("{other:?}"),
+    }
+}
