@@ -12,6 +12,7 @@ use crate::objective::Objective;
 use crate::plant::Plant;
 use crate::stiff::StiffOptions;
 use crate::tracking::{LoopGains, Reference, TrackingError, TrackingLoop};
+use std::collections::VecDeque;
 use thiserror::Error;
 
 /// One logged instant of an agent: the columns of its trajectory file.
@@ -130,6 +131,44 @@ pub struct AgentEngine {
     tracking: TrackingLoop,
     clock: NaturalClock,
     last_row: Row,
+    hold: ReferenceHold,
+}
+
+/// The window, in ticks, over which a Section VI agent's generator must stay still in `f64`
+/// before its loop's reference is held (see [`ReferenceHold`]).
+pub const QUIET_WINDOW: usize = 32;
+
+/// How many units of `f64::EPSILON` (of the update's own scale, see [`at_rest`]) the
+/// generator's estimate may move over [`QUIET_WINDOW`] ticks and still count as at rest.
+const RESOLUTION_ULPS: f64 = 4.0;
+
+/// The reference hold of a Section VI loop. Below the generator's `f64` noise floor its
+/// `varpi_i` moves by rounding only (a few ulps back and forth), and `d varpi/dt` is noise
+/// that the adaptive law's `alpha_xi^(2 L_q)` weights amplify without bound. Once `varpi_i`
+/// has moved by no more than [`RESOLUTION_ULPS`] ulps over the last [`QUIET_WINDOW`] ticks,
+/// the reference is held at the generator's value from then on (`r' = 0`); the generator
+/// itself goes on (its neighbours still read it).
+#[derive(Debug, Clone, Default)]
+struct ReferenceHold {
+    /// `varpi_i` at the ends of the last ticks, oldest first (at most `QUIET_WINDOW + 1`).
+    history: VecDeque<Vec<f64>>,
+    /// The held `varpi_i`, once held.
+    value: Option<Vec<f64>>,
+    /// The time from which the reference is held.
+    since: Option<f64>,
+}
+
+fn max_abs(v: &[f64]) -> f64 {
+    v.iter().fold(0.0, |m, x| m.max(x.abs()))
+}
+
+/// Whether the generator's estimate is at rest in `f64`: from `before` (some ticks ago) to
+/// `now` every component moved by at most [`RESOLUTION_ULPS`] units of `f64::EPSILON` times
+/// the scale at which its update is computed, `max(|varpi|, h |p|)` (the slope sums `p`
+/// and the gradient, which cancel at the optimum; `h` is the step in `s`).
+pub fn at_rest(before: &[f64], now: &[f64], p: &[f64], h: f64) -> bool {
+    let tol = RESOLUTION_ULPS * f64::EPSILON * max_abs(now).max(h * max_abs(p));
+    before.iter().zip(now).all(|(a, b)| (a - b).abs() <= tol)
 }
 
 impl AgentEngine {
@@ -179,6 +218,7 @@ impl AgentEngine {
             tracking,
             clock,
             last_row,
+            hold: ReferenceHold::default(),
         })
     }
 
@@ -280,9 +320,46 @@ impl AgentEngine {
             return Ok(StageOutcome::Continue);
         }
         let dense = self.generator.finish_step(tick.h);
-        let row = self.complete_tick(tick, stage, &dense)?;
+        let row = match &self.hold.value {
+            Some(v) => {
+                let held = DenseOutput::constant(self.generator.scheme(), v.clone(), tick.h);
+                self.complete_tick(tick, stage, &held)?
+            }
+            None => self.complete_tick(tick, stage, &dense)?,
+        };
+        self.update_hold(tick);
         self.last_row = row.clone();
         Ok(StageOutcome::TickComplete(row))
+    }
+
+    /// The time from which this agent's tracking loop follows a held reference, if it does.
+    pub fn reference_held_since(&self) -> Option<f64> {
+        self.hold.since
+    }
+
+    /// Hold the reference of a Section VI loop once the generator is at rest in `f64` over
+    /// the last [`QUIET_WINDOW`] ticks.
+    fn update_hold(&mut self, tick: &Tick) {
+        if self.hold.value.is_some() || !self.tracking.holds_converged_reference() {
+            return;
+        }
+        let h = &mut self.hold;
+        h.history.push_back(self.generator.varpi().to_vec());
+        if h.history.len() > QUIET_WINDOW + 1 {
+            h.history.pop_front();
+        }
+        if h.history.len() == QUIET_WINDOW + 1
+            && at_rest(
+                &h.history[0],
+                self.generator.varpi(),
+                self.generator.p(),
+                tick.h,
+            )
+        {
+            h.value = Some(self.generator.varpi().to_vec());
+            h.since = Some(tick.t_next);
+            h.history.clear();
+        }
     }
 
     fn complete_tick(
@@ -329,5 +406,24 @@ impl AgentEngine {
             });
         }
         Ok(row)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn rest_means_a_few_ulps_of_the_update_scale() {
+        let v = [0.75, -0.5];
+        let ulp = f64::EPSILON * 0.75;
+        let moved = |d: f64| [0.75 + d, -0.5];
+        // Within 4 ulps of |varpi| (p small): at rest.
+        assert!(at_rest(&v, &v, &[0.01, 0.0], 0.1));
+        assert!(at_rest(&moved(3.0 * ulp), &v, &[0.01, 0.0], 0.1));
+        assert!(!at_rest(&moved(8.0 * ulp), &v, &[0.01, 0.0], 0.1));
+        // A large p (the masked mode) raises the update's rounding scale to h |p|.
+        assert!(at_rest(&moved(8.0 * ulp), &v, &[100.0, 0.0], 0.1));
+        assert!(!at_rest(&moved(1e-9), &v, &[100.0, 0.0], 0.1));
     }
 }

@@ -165,6 +165,18 @@ pub struct DenseOutput {
 }
 
 impl DenseOutput {
+    /// A constant `value` over a step of `h` (zero slopes): the held reference of a loop whose
+    /// generator has come to rest in `f64` (see `engine`).
+    pub fn constant(scheme: Scheme, value: Vec<f64>, h: f64) -> Self {
+        let m = value.len();
+        DenseOutput {
+            scheme,
+            varpi0: value,
+            h,
+            k: vec![vec![0.0; m]; scheme.stages()],
+        }
+    }
+
     /// `varpi_i(s0 + theta h)` and `d varpi_i/ds` there.
     pub fn eval(&self, theta: f64, value: &mut [f64], ds_slope: &mut [f64]) {
         let (b, db) = self.scheme.dense_weights(theta);

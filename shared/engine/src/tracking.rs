@@ -30,7 +30,7 @@ use crate::controller::Controller;
 use crate::gains::{GainFn, Horizon};
 use crate::generator::DenseOutput;
 use crate::plant::{arm_matrices, Plant};
-use crate::stiff::{StiffError, StiffIntegrator, StiffOptions, StiffSystem};
+use crate::stiff::{StiffError, StiffIntegrator, StiffOptions, StiffSystem, Tolerance};
 use thiserror::Error;
 
 /// The public gain functions of the tracking loops.
@@ -148,6 +148,9 @@ pub struct TrackingLoop {
     state: Vec<f64>,
     quasi_steady: bool,
     integrator: StiffIntegrator,
+    /// The absolute tolerance as configured (Section VI scales it per tick, see
+    /// [`TrackingLoop::scale_tolerances`]).
+    atol: Tolerance,
     peak_u: f64,
 }
 
@@ -287,6 +290,7 @@ impl TrackingLoop {
             order,
             state,
             quasi_steady: false,
+            atol: options.atol.clone(),
             integrator: StiffIntegrator::new(options),
             peak_u: 0.0,
         };
@@ -294,6 +298,12 @@ impl TrackingLoop {
         let s = lp.sample(horizon.t0, r0, &r0dot);
         lp.peak_u = max_abs(&s.u);
         Ok(lp)
+    }
+
+    /// Whether the loop follows a held reference once the generator has come to rest in `f64`
+    /// (Section VI; see the module documentation).
+    pub fn holds_converged_reference(&self) -> bool {
+        matches!(self.design, Design::Adaptive(_))
     }
 
     /// Whether the Section V loop has switched to the quasi-steady state of `s~`.
@@ -322,6 +332,7 @@ impl TrackingLoop {
             return Ok(());
         }
         self.update_mode(t0);
+        self.scale_tolerances(t1);
         let mut state = std::mem::take(&mut self.state);
         let mut integrator = std::mem::replace(
             &mut self.integrator,
@@ -381,6 +392,44 @@ impl TrackingLoop {
             theta_hat,
             x,
         }
+    }
+
+    /// Section VI: the absolute tolerance of each state, divided by the power of
+    /// `alpha_xi(mu(t))` that the paper's bounds weigh it with (`x~_q`, `x_q` and the filter
+    /// `x_{q,f}` with `alpha_xi^{L_q}`, `L_q = m + l + 1 - q`; `theta_hat` with `alpha_xi`,
+    /// from `|theta_hat| <= eps / alpha_xi`). The tolerance then bounds the error of the
+    /// scaled states, which the adaptive law's weights `alpha_xi^{2 L_q}` multiply; an
+    /// unscaled `atol` would let the integrator's own error feed that law near `T`.
+    fn scale_tolerances(&mut self, t: f64) {
+        let Design::Adaptive(p) = &self.design else {
+            return;
+        };
+        let a = p.alpha_xi.value(self.horizon.mu(t));
+        let (n, m) = (self.n, self.order);
+        let dim = self.state.len();
+        let base = match &self.atol {
+            Tolerance::Scalar(v) => vec![*v; dim],
+            Tolerance::PerComponent(v) => v.clone(),
+        };
+        if base.len() != dim || !(a.is_finite() && a > 0.0) {
+            return;
+        }
+        let weight = |q: usize| a.powf(-(m as f64 + p.l + 1.0 - q as f64));
+        let scaled: Vec<f64> = base
+            .iter()
+            .enumerate()
+            .map(|(j, atol)| {
+                let w = if j == dim - 1 {
+                    1.0 / a
+                } else if j < m * n {
+                    weight(j / n + 1)
+                } else {
+                    weight((j - m * n) / n + 2)
+                };
+                (atol * w).max(f64::MIN_POSITIVE)
+            })
+            .collect();
+        self.integrator.options.atol = Tolerance::PerComponent(scaled);
     }
 
     /// Switch Section V to the quasi-steady state once its rate passes `qss_ratio * mu^2`.
