@@ -359,6 +359,7 @@ impl AgentEngine {
             h.value = Some(self.generator.varpi().to_vec());
             h.since = Some(tick.t_next);
             h.history.clear();
+            self.tracking.hold_reference();
         }
     }
 

@@ -24,6 +24,44 @@
 //! [`crate::controller::MIN_QSS_RATIO`] (`1e18`) are refused: there `1/qss_ratio` would not be
 //! far below `f64` resolution (`epsilon = 2.2e-16`), and the switch would visibly change the
 //! closed loop (at `qss_ratio = 1` the relative change of `u` reaches 6.5).
+//!
+//! # Held reference near `T` (Section VI)
+//!
+//! The generator converges exponentially in `s`; in `f64` it lands on a point a few ulps from
+//! `z*` and then moves by rounding only, a few ulps back and forth each tick. Its dense output's
+//! slope `r' = alpha d varpi/ds` is then noise of size `alpha ulp / h_s` per tick, and the
+//! adaptive law `theta_hat' = sum_q alpha_xi^(2 L_q) x~_q x_q - sigma alpha_xi theta_hat`
+//! integrates the squares of what that noise excites, with weights that grow like `mu^9` for
+//! Example 2: fed one ulp per tick, the loop grows instead of decaying from about `0.995 T`
+//! (`theta_hat` to `-1e-3`, and the stiff solver's step below its floor before `T (1 - 1e-4)`).
+//! The exact loop fed a constant reference decays (`||x2|| ~ 1e-39` at `T - t = 3e-4`).
+//!
+//! So once the generator is at rest in `f64` — `varpi_i` moved by at most 4 ulps of its
+//! update's scale `max(|varpi|, h_s |p|)` over the last 32 ticks (`engine::at_rest`) — the
+//! loop follows the reference held at that value (`r' = 0`) for the rest of the run; the
+//! generator itself goes on, since its neighbours read it. Over 32 ticks the deterministic
+//! part of the generator's motion shrinks by `exp(-32 lambda h_s)`, so at rest its distance
+//! to its limit is a few ulps, not the `ulp / (lambda h_s)` that a one-tick test would leave
+//! (Example 2: output error 1.5e-15 instead of 9.6e-15). What is neglected is the generator's
+//! motion below its own `f64` resolution, which carries no information about `z*`. Section V
+//! does not hold: its equivalent control follows `r'` without an integrator of its square.
+//!
+//! From the hold on, the Radau tolerances of a Section VI loop are weighted per tick by the
+//! powers of
+//! `alpha_xi(mu)` of the paper's bounds (`atol / alpha_xi^{L_q}` for `x~_q`, `x_q` and the
+//! filters, `atol / alpha_xi` for `theta_hat`, from `|theta_hat| <= eps / alpha_xi`): the error
+//! control then works on the scaled states of Section VI, whose errors the adaptive law's
+//! weights multiply. With an unscaled `atol` the integrator's own error (up to `1e-16` on
+//! states that are `1e-19` and smaller there) excites the loop the same way, and the run
+//! stopped at `T - t = 1.3e-6` with the step below its floor. Before the hold the tolerances
+//! are the scenario's, so every tick before it is the same computation as without the hold.
+//!
+//! With both, `paper-example2` runs to `T (1 - 1e-6)`: past `0.99 T` the output error stays
+//! below `2e-15`, `alpha_xi |theta_hat|` below `2e-7` and `||u||` decays (to `1e-26` at
+//! `T (1 - 1e-6)`); `shared/protocol/tests/example2_near_t.rs` checks it. What limits it
+//! further is the tick count (ticks are uniform in `s ~ 20 (T - t)^(-1/2)` for Example 2's
+//! `alpha = 10 mu^(3/2)`: 2e5 ticks to `T (1 - 1e-6)`, at a constant cost per tick); runs past
+//! `T (1 - 1e-6)` have not been tried.
 
 use crate::clock::NaturalClock;
 use crate::controller::Controller;
@@ -151,6 +189,8 @@ pub struct TrackingLoop {
     /// The absolute tolerance as configured (Section VI scales it per tick, see
     /// [`TrackingLoop::scale_tolerances`]).
     atol: Tolerance,
+    /// Whether the reference is held (Section VI near `T`, see the module documentation).
+    held: bool,
     peak_u: f64,
 }
 
@@ -291,6 +331,7 @@ impl TrackingLoop {
             state,
             quasi_steady: false,
             atol: options.atol.clone(),
+            held: false,
             integrator: StiffIntegrator::new(options),
             peak_u: 0.0,
         };
@@ -304,6 +345,12 @@ impl TrackingLoop {
     /// (Section VI; see the module documentation).
     pub fn holds_converged_reference(&self) -> bool {
         matches!(self.design, Design::Adaptive(_))
+    }
+
+    /// From now on the reference is held (the engine passes a constant one): a Section VI
+    /// loop weighs its tolerances with the powers of `alpha_xi` of the scaled states.
+    pub fn hold_reference(&mut self) {
+        self.held = true;
     }
 
     /// Whether the Section V loop has switched to the quasi-steady state of `s~`.
@@ -404,6 +451,9 @@ impl TrackingLoop {
         let Design::Adaptive(p) = &self.design else {
             return;
         };
+        if !self.held {
+            return;
+        }
         let a = p.alpha_xi.value(self.horizon.mu(t));
         let (n, m) = (self.n, self.order);
         let dim = self.state.len();
