@@ -28,6 +28,10 @@ pub enum Command {
     Simulate(SimulateArgs),
     /// Write a quadratic scenario (random positive-definite A_i, random b_i) for a topology.
     Scaffold(ScaffoldArgs),
+    /// Predict the generator's error at t_end, its ticks and rounds, and recommend alpha's
+    /// constant and max_step for a target error (reads every private file, like the
+    /// after-run analysis: run it where they all are).
+    Plan(PlanArgs),
     /// Be the clock coordinator of one multi-process run (started by `launch`).
     Run(RunArgs),
     /// Start the coordinator and every agent as separate processes, then analyse the run.
@@ -113,7 +117,8 @@ pub struct LaunchArgs {
     /// Kernel scheduling policy of the coordinator and agent processes (see BENCHMARKS.md).
     #[arg(long, value_enum, default_value_t = Scheduling::default())]
     pub scheduling: Scheduling,
-    /// Read no private file: skip the pre-flight check of every private file and the after-run
+    /// Read no private file: skip the pre-flight check of every private file (and its planner
+    /// prediction of the generator error, see `coordinator plan`) and the after-run
     /// analysis, for a deployment in which no single machine holds them all. Each agent still
     /// validates its own file (and exits with code 2 on bad input); `summary.json` then holds
     /// the coordinator's public record, which `coordinator summarize` completes where every
@@ -209,6 +214,18 @@ pub struct SimulateArgs {
     /// Replace the results of an earlier run in the output directory.
     #[arg(long)]
     pub force: bool,
+}
+
+/// `coordinator plan`.
+#[derive(Debug, Args)]
+pub struct PlanArgs {
+    /// The scenario (every private file is read).
+    #[command(flatten)]
+    pub scenario: ScenarioArgs,
+    /// The generator error at t_end to reach (max_i |varpi_i - z*|): recommend alpha's
+    /// constant for every gain family and max_step.
+    #[arg(long, value_name = "ERR")]
+    pub target: Option<f64>,
 }
 
 /// `coordinator scaffold`.

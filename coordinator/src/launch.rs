@@ -48,6 +48,8 @@ pub fn run(args: &LaunchArgs, log_format: LogFormat) -> Result<()> {
         let privates = scenario.load_all_private()?;
         // A step outside the scheme's stability region would fail mid-run instead.
         dptco_formats::stability::check_step(&scenario, &privates)?;
+        // The predicted generator error at t_end, with a warning if it is poor.
+        crate::plan::preflight(&scenario, &privates);
     }
     let run_id = args.run.clone().unwrap_or_else(default_run_id);
     validate_run_id(&run_id)?;

@@ -1,5 +1,5 @@
 //! `coordinator`: the clock coordinator of a multi-process run, its launcher, the in-process
-//! simulator, the scenario scaffolder and the after-run report. This binary only wires library
+//! simulator, the scenario scaffolder, the accuracy planner and the after-run report. This binary only wires library
 //! code together.
 
 mod analysis;
@@ -10,6 +10,7 @@ mod launch;
 mod limits;
 mod observe;
 mod output_dir;
+mod plan;
 mod record;
 mod report;
 mod scaffold;
@@ -54,6 +55,7 @@ fn main() -> ExitCode {
     let result = match cli.command {
         cli::Command::Simulate(args) => simulate::run(&args),
         cli::Command::Scaffold(args) => scaffold::run(&args),
+        cli::Command::Plan(args) => plan::run(&args),
         cli::Command::Run(args) => clock::run(&args),
         cli::Command::Launch(args) => launch::run(&args, cli.log_format),
         cli::Command::Clean => clean::run(),

@@ -14,6 +14,7 @@ pub fn run(args: &SimulateArgs) -> Result<()> {
     let scenario = Scenario::load(&args.scenario.scenario, &args.scenario.overrides())?;
     let privates = scenario.load_all_private()?;
     dptco_formats::stability::check_step(&scenario, &privates)?;
+    crate::plan::preflight(&scenario, &privates);
     let _out =
         crate::output_dir::claim_for_new_run(&args.out, "coordinator simulate", None, args.force)?;
     let spectrum = scenario.topology.spectrum();

@@ -4,7 +4,8 @@
 //! ([`gains`], [`clock`]), objectives ([`objective`], the data families' samples in [`data_fit`]), the distributed generator
 //! ([`generator`]), plants and controllers ([`plant`], [`controller`]), the local tracking loop
 //! and its stiff integrator ([`tracking`], [`stiff`]), one agent's whole state ([`engine`]) and
-//! the centralised solver used to judge runs ([`solver`]). Every input arrives as a plain
+//! the centralised solver used to judge runs ([`solver`]) and the accuracy planner
+//! ([`planner`]). Every input arrives as a plain
 //! value; file formats, transports and key material live in the crates above this one. The
 //! crate's `Cargo.toml` is the proof: its normal dependencies are `nalgebra`, `serde` and
 //! `thiserror`, and a test (`tests/dependencies.rs`) fails if that list grows an I/O crate.
@@ -16,6 +17,7 @@ pub mod engine;
 pub mod gains;
 pub mod generator;
 pub mod objective;
+pub mod planner;
 pub mod plant;
 pub mod solver;
 pub mod stiff;

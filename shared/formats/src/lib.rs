@@ -4,8 +4,8 @@
 //! agent files ([`scenario`], [`privacy_spec`]), the data files of the data objectives
 //! ([`data_file`], [`data_spec`]), trajectories and summaries ([`output`], written
 //! through [`append_file`]), the output directory's lock and results ([`outdir`]), recordings of wire samples ([`recording`]), scaffolded scenarios
-//! ([`scaffold`]), the paper's design conditions evaluated for a scenario ([`conditions`])
-//! and the stability of the generator's step ([`stability`]). Errors name the file and the
+//! ([`scaffold`]), the paper's design conditions evaluated for a scenario ([`conditions`]),
+//! the stability of the generator's step ([`stability`]) and the accuracy planner ([`plan`]). Errors name the file and the
 //! field. Built on `dptco-engine`; knows nothing of transports.
 
 pub mod append_file;
@@ -14,6 +14,7 @@ pub mod data_file;
 pub mod data_spec;
 pub mod outdir;
 pub mod output;
+pub mod plan;
 pub mod privacy_spec;
 pub mod recording;
 pub mod scaffold;

@@ -1,0 +1,41 @@
+//! `coordinator plan` (the accuracy planner, `dptco_formats::plan`) and the pre-flight
+//! prediction of `simulate` and `launch`. Both read every private file.
+
+use crate::cli::PlanArgs;
+use anyhow::{bail, Result};
+use dptco_formats::plan;
+use dptco_formats::scenario::{PrivateSpec, Scenario};
+
+/// Print the plan of a scenario.
+pub fn run(args: &PlanArgs) -> Result<()> {
+    if let Some(t) = args.target {
+        if !(t > 0.0 && t.is_finite()) {
+            bail!("--target must be a positive error, got {t}");
+        }
+    }
+    let scenario = Scenario::load(&args.scenario.scenario, &args.scenario.overrides())?;
+    let privates = scenario.load_all_private()?;
+    let plan = plan::plan(&scenario, &privates, args.target)?;
+    print!("{plan}");
+    Ok(())
+}
+
+/// The pre-flight prediction: warns when the predicted error at `t_end` exceeds
+/// `plan::WARN_ABOVE`, naming the gain that would reach `plan::WARN_GOAL`. A scenario the
+/// planner cannot handle is reported and does not stop the run.
+pub fn preflight(scenario: &Scenario, privates: &[PrivateSpec]) {
+    match plan::plan(scenario, privates, None) {
+        Ok(p) => {
+            tracing::info!(
+                predicted_error = p.predicted_error,
+                slowest_rate = p.slowest_rate,
+                s_end = p.s_end,
+                "planner: predicted generator error at t_end"
+            );
+            if let Some(w) = p.warning() {
+                tracing::warn!("{w}");
+            }
+        }
+        Err(e) => tracing::warn!("planner: no prediction: {e}"),
+    }
+}
