@@ -108,6 +108,10 @@ fn set_linear_alpha(dir: &Path, k: f64) {
     std::fs::write(&file, replaced.join("\n") + "\n").unwrap();
 }
 
+/// A scaffolded case: name, topology file, dimension, seed, `k` of `alpha = k mu` to set
+/// instead of the scaffold's, `--eps`.
+type Scaffolded = (String, PathBuf, usize, u64, Option<f64>, &'static str);
+
 struct Row {
     case: String,
     lambda_2: f64,
@@ -151,7 +155,7 @@ fn predictions_match_measured_runs_within_a_factor_of_ten() {
         rows.push(measure(&case, &scenario(example), &extra));
     }
     let shipped = |name: &str| dptco_tests::topology(name);
-    let mut scaffolds: Vec<(String, PathBuf, usize, u64, Option<f64>, &str)> = vec![
+    let mut scaffolds: Vec<Scaffolded> = vec![
         ("ring6, m = 2".into(), shipped("ring6"), 2, 1, None, "0.1"),
         ("path6, m = 3".into(), shipped("path6"), 3, 2, None, "0.1"),
         ("star6, m = 2".into(), shipped("star6"), 2, 3, None, "0.05"),
