@@ -312,3 +312,29 @@ fn the_preflight_warns_and_its_gain_reaches_the_goal() {
 fn s_measured(out: &Path) -> f64 {
     summary(out)["max_varpi_error"].as_f64().unwrap()
 }
+
+#[test]
+fn launch_warns_in_its_preflight_and_not_without_it_and_plan_says_what_it_reads() {
+    let help = coordinator(&["plan", "--help"]);
+    assert!(
+        String::from_utf8_lossy(&help.stdout).contains("reads every private file"),
+        "{}",
+        String::from_utf8_lossy(&help.stdout)
+    );
+    let dir = scaffold(&weighted_path(9), 3, 9, "planner-launch");
+    set_linear_alpha(&dir, 30.0);
+    for (flags, warns) in [(vec![], true), (vec!["--no-preflight"], false)] {
+        let out = scratch("planner-launch-run");
+        let run = dptco_tests::run_id("plan");
+        let mut extra = vec!["--quiet"];
+        extra.extend(flags.iter().copied());
+        let o = dptco_tests::launch(&dir, &out, &run, &extra);
+        let log = String::from_utf8_lossy(&o.stderr);
+        assert!(o.status.success(), "{log}");
+        assert_eq!(
+            log.contains("the planner predicts a generator error of"),
+            warns,
+            "{flags:?}: {log}"
+        );
+    }
+}
