@@ -114,6 +114,10 @@ pub struct AgentParams {
     pub clock: NaturalClock,
     /// Initial time.
     pub t0: f64,
+    /// `end.policy = "hold"`: the generator's `t_end`. Ticks from there on are hold ticks:
+    /// the reference stays at the last estimate (`r' = 0`) and the tracking loop's gains stay
+    /// at `mu(t_end)`.
+    pub hold_from: Option<f64>,
     /// Tolerances of the local stiff integrator.
     pub stiff: StiffOptions,
 }
@@ -129,6 +133,7 @@ pub struct AgentEngine {
     generator: Generator,
     tracking: TrackingLoop,
     clock: NaturalClock,
+    hold_from: Option<f64>,
     last_row: Row,
 }
 
@@ -149,6 +154,7 @@ impl AgentEngine {
             loop_gains,
             clock,
             t0,
+            hold_from,
             stiff,
         } = params;
         let offset = objective.output_offset();
@@ -178,6 +184,7 @@ impl AgentEngine {
             generator,
             tracking,
             clock,
+            hold_from,
             last_row,
         })
     }
@@ -291,11 +298,16 @@ impl AgentEngine {
         stage: u32,
         dense: &DenseOutput,
     ) -> Result<Row, EngineError> {
+        let hold = self.hold_from.filter(|&t_end| tick.t >= t_end);
+        if let Some(t_end) = hold {
+            self.tracking.freeze_gains(self.clock.horizon.mu(t_end));
+        }
         let reference = Reference {
             dense,
             clock: &self.clock,
             t0: tick.t,
             offset: &self.offset,
+            frozen: hold.is_some(),
         };
         self.tracking
             .advance(&reference, tick.t, tick.t_next)
@@ -306,7 +318,10 @@ impl AgentEngine {
         let sample = self.tracking.sample(tick.t_next, &r, &rdot);
         let row = Row {
             t: tick.t_next,
-            mu: self.clock.horizon.mu(tick.t_next),
+            mu: match hold {
+                Some(t_end) => self.clock.horizon.mu(t_end),
+                None => self.clock.horizon.mu(tick.t_next),
+            },
             y: sample.y,
             varpi: self.generator.varpi().to_vec(),
             u: sample.u,

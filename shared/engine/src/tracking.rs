@@ -51,6 +51,8 @@ pub struct Reference<'a> {
     pub t0: f64,
     /// The agent's formation offset.
     pub offset: &'a [f64],
+    /// The hold phase: `r` stays at the dense output's start (the last estimate), `r' = 0`.
+    pub frozen: bool,
 }
 
 impl Reference<'_> {
@@ -62,7 +64,7 @@ impl Reference<'_> {
             0.0
         };
         self.dense.eval(theta, r, rdot);
-        let rate = self.clock.rate(t);
+        let rate = if self.frozen { 0.0 } else { self.clock.rate(t) };
         for i in 0..r.len() {
             r[i] += self.offset[i];
             rdot[i] *= rate;
@@ -146,6 +148,8 @@ pub struct TrackingLoop {
     quasi_steady: bool,
     integrator: StiffIntegrator,
     peak_u: f64,
+    /// The hold phase: the gains' `mu`, constant from then on.
+    frozen_mu: Option<f64>,
 }
 
 /// Everything the closed loop needs at one `(t, state)`.
@@ -286,6 +290,7 @@ impl TrackingLoop {
             quasi_steady: false,
             integrator: StiffIntegrator::new(options),
             peak_u: 0.0,
+            frozen_mu: None,
         };
         let r0dot = vec![0.0; n];
         let s = lp.sample(horizon.t0, r0, &r0dot);
@@ -296,6 +301,18 @@ impl TrackingLoop {
     /// Whether the Section V loop has switched to the quasi-steady state of `s~`.
     pub fn is_quasi_steady(&self) -> bool {
         self.quasi_steady
+    }
+
+    /// Freeze the gains at `mu` for the rest of the run (the hold phase after `t_end`): every
+    /// gain is evaluated at `mu` and, being constant, has no time derivative (the `delta`
+    /// terms of Section V vanish).
+    pub fn freeze_gains(&mut self, mu: f64) {
+        self.frozen_mu.get_or_insert(mu);
+    }
+
+    /// `mu` for the gains at `t`.
+    fn gain_mu(&self, t: f64) -> f64 {
+        self.frozen_mu.unwrap_or_else(|| self.horizon.mu(t))
     }
 
     /// Largest `|u_i|` seen at accepted integration points so far.
@@ -388,7 +405,7 @@ impl TrackingLoop {
         if self.quasi_steady {
             return;
         }
-        let mu = self.horizon.mu(t);
+        let mu = self.gain_mu(t);
         let binv = p.k[0] * p.alpha_x.value(mu).powi(self.order as i32 - 1);
         let min_gain = match &self.plant {
             // lambda_max(M) <= trace(M) <= theta1 + theta2 + 2 |theta3| + theta4 for every x1.
@@ -497,10 +514,14 @@ impl TrackingLoop {
 
     fn evaluate_robust(&self, p: &Robust, t: f64, z: &[f64], r: &[f64], rdot: &[f64]) -> LoopEval {
         let (n, m) = (self.n, self.order);
-        let mu = self.horizon.mu(t);
+        let mu = self.gain_mu(t);
         let ax = p.alpha_x.value(mu);
-        let dx = p.alpha_x.delta(mu);
-        let ds = p.alpha_s.delta(mu);
+        // Frozen gains do not change: no time-derivative terms.
+        let (dx, ds) = if self.frozen_mu.is_some() {
+            (0.0, 0.0)
+        } else {
+            (p.alpha_x.delta(mu), p.alpha_s.delta(mu))
+        };
         let binv = p.k[0] * ax.powi(m as i32 - 1);
         let a_s = p.alpha_s.value(mu);
         let mut x = vec![0.0; m * n];
@@ -575,7 +596,7 @@ impl TrackingLoop {
             Plant::StrictFeedback { theta, .. } => theta,
             _ => 0.0,
         };
-        let mu = self.horizon.mu(t);
+        let mu = self.gain_mu(t);
         let a = p.alpha_xi.value(mu);
         let theta_hat = z[(2 * m - 1) * n];
         let mut x = vec![0.0; m * n];

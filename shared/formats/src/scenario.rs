@@ -13,7 +13,7 @@ use crate::data_file::DataFileError;
 use crate::data_spec::{self, DataFamily, DataObjectiveSpec, FeatureScaling, PublicContext};
 use crate::privacy_spec::{PrivacyMode, PrivacySpec};
 use crate::topology::{self, Topology, TopologyError};
-use dptco_engine::clock::{NaturalClock, Schedule, Spacing};
+use dptco_engine::clock::{NaturalClock, Schedule, Spacing, Tick};
 use dptco_engine::controller::Controller;
 use dptco_engine::engine::AgentParams;
 use dptco_engine::gains::{GainFn, Horizon};
@@ -188,6 +188,20 @@ pub enum EndPolicy {
     /// Stop at `t_end` (the paper stops at `T`).
     #[default]
     Stop,
+    /// Hold after `t_end` until `end.hold_until` (a time past `t0 + T`): the generator stops,
+    /// each output's reference stays at its last estimate, and each tracking controller keeps
+    /// its plant there with its gains frozen at `mu(t_end)`.
+    Hold,
+}
+
+impl EndPolicy {
+    /// The policy's name as written in `end.policy`.
+    pub fn name(self) -> &'static str {
+        match self {
+            EndPolicy::Stop => "stop",
+            EndPolicy::Hold => "hold",
+        }
+    }
 }
 
 /// `[end]`: where the run ends.
@@ -203,6 +217,13 @@ pub struct EndSpec {
     /// After the end.
     #[serde(default)]
     pub policy: EndPolicy,
+    /// `hold`: the time the run holds until (past `t0 + T`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub hold_until: Option<f64>,
+    /// `hold`: the tick spacing in `t` of the hold phase, at least that of the last tick
+    /// before `t_end` (the default).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub hold_step: Option<f64>,
 }
 
 fn default_eps() -> f64 {
@@ -215,6 +236,8 @@ impl Default for EndSpec {
             eps: default_eps(),
             mu_max: None,
             policy: EndPolicy::Stop,
+            hold_until: None,
+            hold_step: None,
         }
     }
 }
@@ -569,6 +592,7 @@ impl Scenario {
         if !(ticks.is_finite() && ticks <= MAX_TICKS as f64) {
             return Err(self.too_many_ticks(ticks));
         }
+        self.check_hold()?;
         let h = Schedule::first_step(&self.clock(), self.t_end(), s.max_step, s.spacing);
         // Below the normal range the steps of later ticks can round to zero as well.
         if h.is_nan() || h < f64::MIN_POSITIVE {
@@ -581,6 +605,81 @@ impl Scenario {
             ));
         }
         Ok(())
+    }
+
+    /// Refuses a hold without a `hold_until` past `t0 + T`, a `hold_step` finer than the
+    /// spacing at `t_end`, a hold of more than [`MAX_TICKS`] ticks, and hold fields without
+    /// `policy = "hold"`.
+    fn check_hold(&self) -> Result<(), ScenarioError> {
+        let end = &self.spec.end;
+        let h = self.horizon();
+        if end.policy != EndPolicy::Hold {
+            for (field, value) in [
+                ("end.hold_until", end.hold_until),
+                ("end.hold_step", end.hold_step),
+            ] {
+                if value.is_some() {
+                    return Err(invalid(
+                        &self.file,
+                        field,
+                        format!(
+                            "is only used with end.policy = \"hold\" (the policy is \"{}\")",
+                            end.policy.name()
+                        ),
+                    ));
+                }
+            }
+            return Ok(());
+        }
+        let big_t_end = h.t0 + h.big_t;
+        let until = end.hold_until.ok_or_else(|| {
+            invalid(
+                &self.file,
+                "end.hold_until",
+                format!(
+                    "end.policy = \"hold\" needs a time to hold until, past t0 + T = {big_t_end:?}"
+                ),
+            )
+        })?;
+        if !(until.is_finite() && until > big_t_end) {
+            return Err(invalid(
+                &self.file,
+                "end.hold_until",
+                format!("must be a finite time past t0 + T = {big_t_end:?}, got {until:?}"),
+            ));
+        }
+        let spacing = self.spacing_at_end();
+        let step = end.hold_step.unwrap_or(spacing);
+        if !(step.is_finite() && step >= spacing) {
+            return Err(invalid(
+                &self.file,
+                "end.hold_step",
+                format!("must be finite and at least the spacing of the last tick before t_end, {spacing:e}, got {step:?}"),
+            ));
+        }
+        let ticks = ((until - self.t_end()) / step).ceil();
+        if ticks > MAX_TICKS as f64 {
+            return Err(invalid(
+                &self.file,
+                "end.hold_until",
+                format!("{until:?} with a hold step of {step:e} gives {ticks:e} hold ticks; at most {MAX_TICKS} are supported (give a coarser end.hold_step)"),
+            ));
+        }
+        Ok(())
+    }
+
+    /// The spacing in `t` of the last tick before `t_end`.
+    fn spacing_at_end(&self) -> f64 {
+        let (clock, t_end) = (self.clock(), self.t_end());
+        let s = &self.spec.schedule;
+        let h = Schedule::largest_step(&clock, t_end, s.max_step, s.spacing);
+        t_end - clock.t_of_s(clock.s_of_t(t_end) - h)
+    }
+
+    /// `t_end` and `mu(t_end)` when the run holds after `t_end`.
+    pub fn hold_from(&self) -> Option<(f64, f64)> {
+        (self.spec.end.policy == EndPolicy::Hold)
+            .then(|| (self.t_end(), self.horizon().mu(self.t_end())))
     }
 
     fn too_many_ticks(&self, ticks: f64) -> ScenarioError {
@@ -622,14 +721,47 @@ impl Scenario {
         }
     }
 
-    /// The tick schedule.
+    /// The tick schedule; with `end.policy = "hold"` the hold ticks follow the generator's.
     pub fn schedule(&self) -> Schedule {
-        Schedule::build(
+        let mut schedule = Schedule::build(
             &self.clock(),
             self.t_end(),
             self.spec.schedule.max_step,
             self.spec.schedule.spacing,
-        )
+        );
+        if let Some(until) = self.spec.end.hold_until {
+            if self.spec.end.policy == EndPolicy::Hold {
+                let step = self.spec.end.hold_step.unwrap_or(self.spacing_at_end());
+                schedule
+                    .ticks
+                    .extend(self.hold_ticks(schedule.ticks.len() as u64, until, step));
+            }
+        }
+        schedule
+    }
+
+    /// The hold phase's ticks from `t_end` to `until`, numbered from `first`: `h = 0` (the
+    /// generator stands still), `s = s(t_end)`, `mu = mu(t_end)` (the gains are frozen), equal
+    /// steps of at most `step` in `t`, the last ending exactly at `until`.
+    fn hold_ticks(&self, first: u64, until: f64, step: f64) -> Vec<Tick> {
+        let t_end = self.t_end();
+        let n = ((until - t_end) / step).ceil().max(1.0) as u64;
+        let dt = (until - t_end) / n as f64;
+        let (s, mu) = (self.clock().s_of_t(t_end), self.horizon().mu(t_end));
+        (0..n)
+            .map(|j| Tick {
+                k: first + j,
+                t: t_end + j as f64 * dt,
+                t_next: if j + 1 == n {
+                    until
+                } else {
+                    t_end + (j + 1) as f64 * dt
+                },
+                s,
+                h: 0.0,
+                mu,
+            })
+            .collect()
     }
 
     /// The plain parameter values of agent `private.id`'s engine: its private file, its place
@@ -655,6 +787,7 @@ impl Scenario {
             loop_gains: self.spec.gains.loop_gains(),
             clock: self.clock(),
             t0: self.spec.t0,
+            hold_from: self.hold_from().map(|(t, _)| t),
             stiff: StiffOptions {
                 rtol: self.spec.tracking.rtol.into(),
                 atol: self.spec.tracking.atol.into(),
