@@ -4,7 +4,8 @@
 //! - [`Plant::Chain`]: chain integrator of order `m`, `x_m' = u + d(t)` with an optional bounded
 //!   disturbance (Section V).
 //! - [`Plant::EulerLagrange2Link`]: the 2-link arm of Example 1, `x1' = x2`,
-//!   `x2' = M(x1)^{-1} (u - C(x1, x2) x2 - G(x1))`, with `M`, `C`, `G` exactly as printed.
+//!   `x2' = M(x1)^{-1} (u + d(t) - C(x1, x2) x2 - G(x1))`, with `M`, `C`, `G` exactly as printed
+//!   and an optional bounded disturbance torque `d` (none in the paper's example).
 //! - [`Plant::StrictFeedback`]: `x1' = x2`, `x_q' = x_{q+1} + theta x_q`, `x_m' = u + theta x_m`
 //!   (Section VI with `phi_q(x) = x`).
 
@@ -53,6 +54,9 @@ pub enum Plant {
         g: f64,
         /// Initial state `[x1, x2]`.
         x0: Vec<Vec<f64>>,
+        /// Optional bounded disturbance torque: `M x2' = u + d(t) - C x2 - G`.
+        #[serde(default, skip_serializing_if = "Option::is_none")]
+        disturbance: Option<Disturbance>,
     },
     /// Strict-feedback plant of order `x0.len()` with unknown parameter `theta`.
     StrictFeedback {
@@ -122,7 +126,12 @@ impl Plant {
             }
         }
         match self {
-            Plant::EulerLagrange2Link { theta, g, x0 } => {
+            Plant::EulerLagrange2Link {
+                theta,
+                g,
+                x0,
+                disturbance,
+            } => {
                 if n != 2 || x0.len() != 2 {
                     return Err(PlantProblem {
                         field: "x0",
@@ -144,26 +153,9 @@ impl Plant {
                             .into(),
                     });
                 }
-                Ok(())
+                check_disturbance(disturbance.as_ref(), n)
             }
-            Plant::Chain {
-                disturbance: Some(d),
-                ..
-            } => {
-                if d.amplitude.len() != n
-                    || d.amplitude.iter().any(|a| !a.is_finite())
-                    || !d.frequency.is_finite()
-                    || !d.phase.is_finite()
-                {
-                    return Err(PlantProblem {
-                        field: "disturbance",
-                        problem: format!(
-                            "amplitude must have {n} finite entries; frequency and phase finite"
-                        ),
-                    });
-                }
-                Ok(())
-            }
+            Plant::Chain { disturbance, .. } => check_disturbance(disturbance.as_ref(), n),
             Plant::StrictFeedback { theta, .. } if !theta.is_finite() => Err(PlantProblem {
                 field: "theta",
                 problem: "must be finite".into(),
@@ -225,6 +217,22 @@ impl ArmMatrices {
     }
 }
 
+/// A disturbance must have `n` finite amplitudes and a finite frequency and phase.
+fn check_disturbance(d: Option<&Disturbance>, n: usize) -> Result<(), PlantProblem> {
+    let Some(d) = d else { return Ok(()) };
+    if d.amplitude.len() != n
+        || d.amplitude.iter().any(|a| !a.is_finite())
+        || !d.frequency.is_finite()
+        || !d.phase.is_finite()
+    {
+        return Err(PlantProblem {
+            field: "disturbance",
+            problem: format!("amplitude must have {n} finite entries; frequency and phase finite"),
+        });
+    }
+    Ok(())
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -254,6 +262,7 @@ mod tests {
             theta: [1.0, 1.0, 5.0, 1.0, 1.0, 1.0],
             g: 9.8,
             x0: vec![vec![0.0; 2]; 2],
+            disturbance: None,
         };
         assert_eq!(bad.validate(2).unwrap_err().field, "theta");
         let short = Plant::Chain {

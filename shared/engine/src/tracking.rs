@@ -477,9 +477,18 @@ impl TrackingLoop {
     fn accel(&self, t: f64, x: &[f64], u: &[f64], out: &mut [f64]) {
         let (n, m) = (self.n, self.order);
         match &self.plant {
-            Plant::EulerLagrange2Link { theta, g, .. } => {
+            Plant::EulerLagrange2Link {
+                theta,
+                g,
+                disturbance,
+                ..
+            } => {
                 let a = arm_matrices(theta, *g, &x[0..2], &x[2..4]);
-                let w = [u[0] - a.c_x2[0] - a.g[0], u[1] - a.c_x2[1] - a.g[1]];
+                let d = |i| disturbance.as_ref().map_or(0.0, |d| d.at(t, i));
+                let w = [
+                    u[0] + d(0) - a.c_x2[0] - a.g[0],
+                    u[1] + d(1) - a.c_x2[1] - a.g[1],
+                ];
                 out.copy_from_slice(&a.solve(w));
             }
             Plant::Chain { disturbance, .. } => {
@@ -497,11 +506,17 @@ impl TrackingLoop {
     /// The input that produces `x_m' = w` (the plant's own inverse input map).
     fn input_for_accel(&self, t: f64, x: &[f64], w: &[f64], out: &mut [f64]) {
         match &self.plant {
-            Plant::EulerLagrange2Link { theta, g, .. } => {
+            Plant::EulerLagrange2Link {
+                theta,
+                g,
+                disturbance,
+                ..
+            } => {
                 let a = arm_matrices(theta, *g, &x[0..2], &x[2..4]);
+                let d = |i| disturbance.as_ref().map_or(0.0, |d| d.at(t, i));
                 let mw = a.apply([w[0], w[1]]);
-                out[0] = mw[0] + a.c_x2[0] + a.g[0];
-                out[1] = mw[1] + a.c_x2[1] + a.g[1];
+                out[0] = mw[0] + a.c_x2[0] + a.g[0] - d(0);
+                out[1] = mw[1] + a.c_x2[1] + a.g[1] - d(1);
             }
             Plant::Chain { disturbance, .. } => {
                 for i in 0..w.len() {
@@ -680,6 +695,7 @@ mod tests {
             theta: [7.0, 0.96, 1.2, 5.96, 2.0, 1.2],
             g: 9.8,
             x0: vec![vec![1.0, 1.0]; 2],
+            disturbance: None,
         };
         let controller = Controller::RobustSliding {
             k: vec![2.0],

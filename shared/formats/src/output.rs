@@ -460,6 +460,19 @@ pub struct RunRecord {
     /// centralised fields (`z_star`, errors) are then left out.
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub private_files_missing: Vec<u32>,
+    /// `end.policy` of the run: `"stop"` or `"hold"`.
+    #[serde(default = "stop_policy")]
+    pub end_policy: String,
+    /// `hold`: the time the run holds until (`t_end` is where the generator stopped).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub hold_until: Option<f64>,
+    /// `hold`: the ticks of the hold phase (counted in `scheduled_ticks`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub hold_ticks: Option<usize>,
+}
+
+fn stop_policy() -> String {
+    "stop".into()
 }
 
 impl RunRecord {
@@ -473,6 +486,11 @@ impl RunRecord {
         failure: Option<Failure>,
     ) -> Self {
         let spectrum = scenario.topology.spectrum();
+        let schedule = scenario.schedule();
+        let hold = scenario.hold_from().map(|(t_end, _)| {
+            let ticks = schedule.ticks.iter().filter(|t| t.t >= t_end).count();
+            (scenario.spec.end.hold_until, ticks)
+        });
         RunRecord {
             scenario: scenario.spec.name.clone(),
             mode: mode.to_string(),
@@ -483,7 +501,7 @@ impl RunRecord {
             big_t: scenario.spec.big_t,
             t0: scenario.spec.t0,
             t_end: scenario.t_end(),
-            scheduled_ticks: scenario.schedule().len(),
+            scheduled_ticks: schedule.len(),
             ticks,
             rounds,
             wall_seconds,
@@ -493,6 +511,9 @@ impl RunRecord {
             scenario_spec: Some(scenario.spec.clone()),
             transport: None,
             private_files_missing: Vec::new(),
+            end_policy: scenario.spec.end.policy.name().to_string(),
+            hold_until: hold.and_then(|(until, _)| until),
+            hold_ticks: hold.map(|(_, ticks)| ticks),
         }
     }
 
