@@ -59,6 +59,15 @@ impl RunData {
         self.privates.iter().map(|p| p.id).collect()
     }
 
+    /// The hold phase `(t_end, hold_until)` of a run with `end.policy = "hold"`.
+    pub fn hold_phase(&self) -> Option<(f64, f64)> {
+        let r = &self.summary.run;
+        (r.end_policy == "hold")
+            .then_some(r.hold_until)
+            .flatten()
+            .map(|until| (r.t_end, until))
+    }
+
     /// `t0 + T`, the prescribed time on the time axis.
     pub fn prescribed_instant(&self) -> f64 {
         self.summary.run.t0 + self.summary.run.big_t

@@ -229,6 +229,14 @@ fn example2_holds_its_outputs_with_theta_hat_bounded() {
             i + 1
         );
     }
+    // The report draws the hold phase (shaded) on a time axis that reaches hold_until.
+    let o = coordinator(&["report", "--quiet", sim.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let svg = std::fs::read_to_string(sim.join("report").join("fig5-adaptive-states.svg")).unwrap();
+    assert!(
+        svg.lines().any(|l| l.trim() == "hold"),
+        "no hold label in the figure"
+    );
     let s = summary(&sim);
     for (i, u) in h.u_hold.iter().enumerate() {
         let peak = s["per_agent"][i]["max_abs_u"].as_f64().unwrap();

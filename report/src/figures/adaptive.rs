@@ -18,6 +18,7 @@ pub struct Adaptive {
     title: String,
     t_axis: Axis,
     mark: f64,
+    hold: Option<(f64, f64)>,
     series: AdaptiveSeries,
     linear: Axis,
     log: LogAxis,
@@ -51,6 +52,7 @@ impl Adaptive {
             ),
             t_axis: time_axis(run),
             mark: run.prescribed_instant(),
+            hold: run.hold_phase(),
             linear: Axis::linear(lo - pad, hi + pad, 6),
             log,
             series,
@@ -104,6 +106,7 @@ impl Picture for Adaptive {
             &self.linear,
             "value",
         )?;
+        style::shade(&mut chart, self.hold)?;
         style::draw_curves(&mut chart, &self.curves(|v| v))?;
         style::vline(&mut chart, self.mark, "t = T")?;
         style::legend(&mut chart, SeriesLabelPosition::MiddleRight)?;
@@ -119,6 +122,7 @@ impl Picture for Adaptive {
         let log = &self.log;
         let mut curves = self.curves(|v| log.coord(v.abs()).unwrap_or(f64::NAN));
         curves[0].label = "|θ_hat(t)|".into();
+        style::shade(&mut chart, self.hold)?;
         style::draw_curves(&mut chart, &curves)?;
         style::vline(&mut chart, self.mark, "t = T")?;
         style::legend(&mut chart, SeriesLabelPosition::LowerLeft)?;

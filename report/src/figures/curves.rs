@@ -20,10 +20,16 @@ pub(super) struct Raw {
     pub(super) dashed: bool,
 }
 
-/// The time axis of a run: `t0 .. t0 + 1.05 T`, so that the mark at `T` shows.
+/// The time axis of a run: `t0 .. t0 + 1.05 T`, so that the mark at `T` shows, or on to the
+/// end of the hold phase.
 pub fn time_axis(run: &RunData) -> Axis {
     let r = &run.summary.run;
-    Axis::linear(r.t0, r.t0 + 1.05 * r.big_t, 8)
+    let end = run
+        .hold_phase()
+        .map_or(r.t0 + 1.05 * r.big_t, |(_, until)| {
+            (r.t0 + 1.05 * r.big_t).max(until + 0.02 * r.big_t)
+        });
+    Axis::linear(r.t0, end, 8)
 }
 
 /// Description of the time axis.
@@ -37,6 +43,7 @@ pub struct TimeLog {
     y: LogAxis,
     curves: Vec<Raw>,
     mark: f64,
+    hold: Option<(f64, f64)>,
     notes: Vec<String>,
     clamping: Vec<String>,
 }
@@ -60,6 +67,7 @@ impl TimeLog {
             y,
             curves,
             mark: run.prescribed_instant(),
+            hold: run.hold_phase(),
             notes: all_notes,
             clamping,
         }
@@ -102,6 +110,7 @@ impl Picture for TimeLog {
     {
         let area = style::page(root, &self.title, &self.notes)?;
         let mut chart = style::chart(&area, None, &self.t_axis, TIME, &self.y.axis, &self.y_desc)?;
+        style::shade(&mut chart, self.hold)?;
         style::draw_curves(&mut chart, &self.plot_curves())?;
         style::vline(&mut chart, self.mark, "t = T")?;
         // The curves fall from the upper left towards T: the lower left stays empty.
@@ -194,6 +203,7 @@ pub struct GeneratorError {
     t: Vec<f64>,
     v: Vec<f64>,
     mark: f64,
+    hold: Option<(f64, f64)>,
     big_t: f64,
     t0: f64,
     notes: Vec<String>,
@@ -226,6 +236,7 @@ impl GeneratorError {
             t: g.t.clone(),
             v: g.varpi_error.clone(),
             mark: run.prescribed_instant(),
+            hold: run.hold_phase(),
             big_t: r.big_t,
             t0: r.t0,
             notes,
@@ -269,6 +280,7 @@ impl Picture for GeneratorError {
             .zip(&self.v)
             .map(|(t, v)| (*t, coord(*v)))
             .collect();
+        style::shade(&mut chart, self.hold)?;
         style::draw_curves(&mut chart, &[Curve::solid("", pts, style::color(0))])?;
         style::vline(&mut chart, self.mark, "t = T")?;
 

@@ -66,6 +66,7 @@ pub struct QualityFigure {
     curves: Vec<Raw>,
     star: f64,
     mark: f64,
+    hold: Option<(f64, f64)>,
     notes: Vec<String>,
 }
 
@@ -101,6 +102,7 @@ impl QualityFigure {
             curves,
             star: series.quality_star,
             mark: run.prescribed_instant(),
+            hold: run.hold_phase(),
             notes: vec![format!("grey: the value at z*, {:.6}", series.quality_star)],
         }
     }
@@ -133,6 +135,7 @@ impl Picture for QualityFigure {
             .collect();
         let (a, b) = (self.t_axis.range.start, self.t_axis.range.end);
         curves.push(Curve::solid("z*", vec![(a, self.star), (b, self.star)], style::GREY).dashed());
+        style::shade(&mut chart, self.hold)?;
         style::draw_curves(&mut chart, &curves)?;
         style::vline(&mut chart, self.mark, "t = T")?;
         style::legend(&mut chart, SeriesLabelPosition::LowerRight)?;

@@ -259,6 +259,41 @@ where
 }
 
 /// A dashed vertical line at `x` across the chart, labelled at the top.
+/// Shade the hold phase `[t_end, hold_until]` of a run (light grey, labelled "hold"), under
+/// the curves; nothing for a run that stops at `t_end`.
+pub fn shade<DB>(chart: &mut Chart<'_, DB>, hold: Option<(f64, f64)>) -> Result<(), DrawError>
+where
+    DB: DrawingBackend,
+    DB::ErrorType: 'static,
+{
+    let Some((from, until)) = hold else {
+        return Ok(());
+    };
+    let (lo, hi) = {
+        let r = chart.y_range();
+        (r.start, r.end)
+    };
+    chart.draw_series(std::iter::once(Rectangle::new(
+        [(from, lo), (until, hi)],
+        RGBColor(232, 232, 232).filled(),
+    )))?;
+    chart.draw_series(std::iter::once(
+        EmptyElement::at((until, hi))
+            + Text::new(
+                "hold".to_string(),
+                (-6, 22),
+                text(LABEL)
+                    .color(&GREY)
+                    .pos(plotters::style::text_anchor::Pos::new(
+                        plotters::style::text_anchor::HPos::Right,
+                        plotters::style::text_anchor::VPos::Top,
+                    )),
+            ),
+    ))?;
+    Ok(())
+}
+
+/// A dashed vertical line at `x` with a label at its top.
 pub fn vline<DB>(chart: &mut Chart<'_, DB>, x: f64, label: &str) -> Result<(), DrawError>
 where
     DB: DrawingBackend,
