@@ -1,5 +1,5 @@
-//! The `hold` end policy on both paper examples, in-process and as processes (iceoryx2),
-//! bit-identically: after `t_end` the generator stands still, the reference stays at the last
+//! The `hold` end policy on both paper examples, in-process and as processes (iceoryx2; for
+//! Example 1 also zenoh), bit-identically: after `t_end` the generator stands still, the reference stays at the last
 //! estimate and each tracking loop keeps its plant there with its gains frozen at
 //! `mu(t_end)`.
 //!
@@ -153,6 +153,16 @@ fn example1_holds_its_outputs_under_a_bounded_disturbance() {
         Some("disturbance = { amplitude = [2.0, 1.0], frequency = 5.0 }"),
     );
     let (sim, _) = run_both(&dir, "hold-ex1", until);
+    // Over zenoh as well.
+    let zenoh = scratch("hold-ex1-zenoh");
+    let o = launch(
+        &dir,
+        &zenoh,
+        &run_id("holdz"),
+        &["--quiet", "--transport", "zenoh"],
+    );
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert_bit_identical(&sim, &zenoh);
     let h = held(&sim);
     assert!(h.hold_rows >= 100, "{}", h.hold_rows);
     for (i, (at_end, after)) in h.errors.iter().enumerate() {
