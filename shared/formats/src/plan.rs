@@ -308,25 +308,30 @@ pub fn plan(
             Some(k) => (k.max(1), k.max(1) as f64 * h),
             None => (u64::MAX, f64::INFINITY),
         };
-        let same_step = planner::steps_to_reach(
-            &model.lin,
-            schedule.scheme,
-            schedule.max_step.min(stable_step),
-            &model.x0,
-            goal,
-            MAX_TICKS as u64,
-        )
-        .filter(|_| schedule.spacing == Spacing::UniformS)
-        .map(|k| {
-            let k = k.max(1);
-            (
-                choice(
-                    with_constant(scenario.spec.gains.alpha, 1.0),
-                    k as f64 * schedule.max_step,
-                ),
-                k,
-            )
-        });
+        // Only where the scenario's own step is stable and uniform in s.
+        let keep = schedule.spacing == Spacing::UniformS && schedule.max_step <= stable_step;
+        let same_step = keep
+            .then(|| {
+                planner::steps_to_reach(
+                    &model.lin,
+                    schedule.scheme,
+                    schedule.max_step,
+                    &model.x0,
+                    goal,
+                    MAX_TICKS as u64,
+                )
+            })
+            .flatten()
+            .map(|k| {
+                let k = k.max(1);
+                (
+                    choice(
+                        with_constant(scenario.spec.gains.alpha, 1.0),
+                        k as f64 * schedule.max_step,
+                    ),
+                    k,
+                )
+            });
         Recommendation {
             target: goal,
             max_step: h,
