@@ -92,6 +92,8 @@ pub struct Reference<'a> {
     pub t0: f64,
     /// The agent's formation offset.
     pub offset: &'a [f64],
+    /// The hold phase: `r` stays at the dense output's start (the last estimate), `r' = 0`.
+    pub frozen: bool,
 }
 
 impl Reference<'_> {
@@ -103,7 +105,7 @@ impl Reference<'_> {
             0.0
         };
         self.dense.eval(theta, r, rdot);
-        let rate = self.clock.rate(t);
+        let rate = if self.frozen { 0.0 } else { self.clock.rate(t) };
         for i in 0..r.len() {
             r[i] += self.offset[i];
             rdot[i] *= rate;
@@ -192,6 +194,8 @@ pub struct TrackingLoop {
     /// Whether the reference is held (Section VI near `T`, see the module documentation).
     held: bool,
     peak_u: f64,
+    /// The hold phase: the gains' `mu`, constant from then on.
+    frozen_mu: Option<f64>,
 }
 
 /// Everything the closed loop needs at one `(t, state)`.
@@ -334,6 +338,7 @@ impl TrackingLoop {
             held: false,
             integrator: StiffIntegrator::new(options),
             peak_u: 0.0,
+            frozen_mu: None,
         };
         let r0dot = vec![0.0; n];
         let s = lp.sample(horizon.t0, r0, &r0dot);
@@ -356,6 +361,18 @@ impl TrackingLoop {
     /// Whether the Section V loop has switched to the quasi-steady state of `s~`.
     pub fn is_quasi_steady(&self) -> bool {
         self.quasi_steady
+    }
+
+    /// Freeze the gains at `mu` for the rest of the run (the hold phase after `t_end`): every
+    /// gain is evaluated at `mu` and, being constant, has no time derivative (the `delta`
+    /// terms of Section V vanish).
+    pub fn freeze_gains(&mut self, mu: f64) {
+        self.frozen_mu.get_or_insert(mu);
+    }
+
+    /// `mu` for the gains at `t`.
+    fn gain_mu(&self, t: f64) -> f64 {
+        self.frozen_mu.unwrap_or_else(|| self.horizon.mu(t))
     }
 
     /// Largest `|u_i|` seen at accepted integration points so far.
@@ -490,7 +507,7 @@ impl TrackingLoop {
         if self.quasi_steady {
             return;
         }
-        let mu = self.horizon.mu(t);
+        let mu = self.gain_mu(t);
         let binv = p.k[0] * p.alpha_x.value(mu).powi(self.order as i32 - 1);
         let min_gain = match &self.plant {
             // lambda_max(M) <= trace(M) <= theta1 + theta2 + 2 |theta3| + theta4 for every x1.
@@ -562,9 +579,18 @@ impl TrackingLoop {
     fn accel(&self, t: f64, x: &[f64], u: &[f64], out: &mut [f64]) {
         let (n, m) = (self.n, self.order);
         match &self.plant {
-            Plant::EulerLagrange2Link { theta, g, .. } => {
+            Plant::EulerLagrange2Link {
+                theta,
+                g,
+                disturbance,
+                ..
+            } => {
                 let a = arm_matrices(theta, *g, &x[0..2], &x[2..4]);
-                let w = [u[0] - a.c_x2[0] - a.g[0], u[1] - a.c_x2[1] - a.g[1]];
+                let d = |i| disturbance.as_ref().map_or(0.0, |d| d.at(t, i));
+                let w = [
+                    u[0] + d(0) - a.c_x2[0] - a.g[0],
+                    u[1] + d(1) - a.c_x2[1] - a.g[1],
+                ];
                 out.copy_from_slice(&a.solve(w));
             }
             Plant::Chain { disturbance, .. } => {
@@ -582,11 +608,17 @@ impl TrackingLoop {
     /// The input that produces `x_m' = w` (the plant's own inverse input map).
     fn input_for_accel(&self, t: f64, x: &[f64], w: &[f64], out: &mut [f64]) {
         match &self.plant {
-            Plant::EulerLagrange2Link { theta, g, .. } => {
+            Plant::EulerLagrange2Link {
+                theta,
+                g,
+                disturbance,
+                ..
+            } => {
                 let a = arm_matrices(theta, *g, &x[0..2], &x[2..4]);
+                let d = |i| disturbance.as_ref().map_or(0.0, |d| d.at(t, i));
                 let mw = a.apply([w[0], w[1]]);
-                out[0] = mw[0] + a.c_x2[0] + a.g[0];
-                out[1] = mw[1] + a.c_x2[1] + a.g[1];
+                out[0] = mw[0] + a.c_x2[0] + a.g[0] - d(0);
+                out[1] = mw[1] + a.c_x2[1] + a.g[1] - d(1);
             }
             Plant::Chain { disturbance, .. } => {
                 for i in 0..w.len() {
@@ -599,10 +631,14 @@ impl TrackingLoop {
 
     fn evaluate_robust(&self, p: &Robust, t: f64, z: &[f64], r: &[f64], rdot: &[f64]) -> LoopEval {
         let (n, m) = (self.n, self.order);
-        let mu = self.horizon.mu(t);
+        let mu = self.gain_mu(t);
         let ax = p.alpha_x.value(mu);
-        let dx = p.alpha_x.delta(mu);
-        let ds = p.alpha_s.delta(mu);
+        // Frozen gains do not change: no time-derivative terms.
+        let (dx, ds) = if self.frozen_mu.is_some() {
+            (0.0, 0.0)
+        } else {
+            (p.alpha_x.delta(mu), p.alpha_s.delta(mu))
+        };
         let binv = p.k[0] * ax.powi(m as i32 - 1);
         let a_s = p.alpha_s.value(mu);
         let mut x = vec![0.0; m * n];
@@ -677,7 +713,7 @@ impl TrackingLoop {
             Plant::StrictFeedback { theta, .. } => theta,
             _ => 0.0,
         };
-        let mu = self.horizon.mu(t);
+        let mu = self.gain_mu(t);
         let a = p.alpha_xi.value(mu);
         let theta_hat = z[(2 * m - 1) * n];
         let mut x = vec![0.0; m * n];
@@ -761,6 +797,7 @@ mod tests {
             theta: [7.0, 0.96, 1.2, 5.96, 2.0, 1.2],
             g: 9.8,
             x0: vec![vec![1.0, 1.0]; 2],
+            disturbance: None,
         };
         let controller = Controller::RobustSliding {
             k: vec![2.0],
