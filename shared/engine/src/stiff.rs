@@ -166,11 +166,15 @@ pub trait StiffSystem {
     }
 }
 
+/// The smallest finite-difference increment, `sqrt(f64::MIN_POSITIVE)`: the increment and
+/// the differences of the right-hand side stay normal numbers.
+const MIN_INCREMENT: f64 = 1.4916681462400413e-154;
+
 /// Forward-difference approximation of the Jacobian of `sys` at `(t, x)`.
 ///
 /// Column `j` uses the increment `sqrt(eps) * max(|x_j|, 1e-3 max_k |x_k|)`
-/// (with `1` in place of the bracket when `x = 0`), rounded so that `x_j + d`
-/// is exact. The floor relative to the largest component keeps the rounding
+/// (with `1` in place of the bracket when `x = 0`, and at least [`MIN_INCREMENT`]),
+/// rounded so that `x_j + d` is exact. The floor relative to the largest component keeps the rounding
 /// error of small components from swamping the column. Costs `dim + 1`
 /// evaluations of the right-hand side; `jac` is resized if needed.
 pub fn finite_difference_jacobian<S: StiffSystem + ?Sized>(
@@ -191,7 +195,9 @@ pub fn finite_difference_jacobian<S: StiffSystem + ?Sized>(
     let sqrt_eps = f64::EPSILON.sqrt();
     let mut xp = x.to_vec();
     for j in 0..n {
-        let step = sqrt_eps * x[j].abs().max(floor);
+        // A state that has decayed into the subnormal range would give an increment that
+        // rounds to nothing; keep it in the normal range, where the difference is exact.
+        let step = (sqrt_eps * x[j].abs().max(floor)).max(MIN_INCREMENT);
         xp[j] = x[j] + step;
         let d = xp[j] - x[j];
         sys.rhs(t, &xp, &mut f1);

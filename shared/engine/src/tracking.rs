@@ -471,7 +471,7 @@ impl TrackingLoop {
         if !self.held {
             return;
         }
-        let a = p.alpha_xi.value(self.horizon.mu(t));
+        let a = p.alpha_xi.value(self.gain_mu(t));
         let (n, m) = (self.n, self.order);
         let dim = self.state.len();
         let base = match &self.atol {
