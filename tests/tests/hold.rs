@@ -247,6 +247,12 @@ fn example2_holds_its_outputs_with_theta_hat_bounded() {
         svg.lines().any(|l| l.trim() == "hold"),
         "no hold label in the figure"
     );
+    let md = std::fs::read_to_string(sim.join("report").join("report.md")).unwrap();
+    let captions = md.matches("is the hold phase").count();
+    assert!(
+        captions >= 3,
+        "the captions of the figures against t should name the hold phase, {captions} do"
+    );
     let s = summary(&sim);
     for (i, u) in h.u_hold.iter().enumerate() {
         let peak = s["per_agent"][i]["max_abs_u"].as_f64().unwrap();

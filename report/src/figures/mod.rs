@@ -43,6 +43,19 @@ pub enum Kind {
 }
 
 impl Kind {
+    /// Whether the figure has a time axis on which a hold phase is shaded.
+    pub fn shades_hold(self) -> bool {
+        matches!(
+            self,
+            Kind::Residual
+                | Kind::Tracking
+                | Kind::Adaptive
+                | Kind::GeneratorError
+                | Kind::TrainingLoss
+                | Kind::ModelQuality
+        )
+    }
+
     /// Every kind, in report order.
     pub const ALL: [Kind; 8] = [
         Kind::Positions,
@@ -153,7 +166,23 @@ pub fn render_all(run: &RunData, dir: &Path) -> Result<Vec<Outcome>, ReportError
     .into_iter()
     .chain(model_figures(run, dir)?)
     .chain(tick_timing(run, dir)?)
+    .map(|outcome| with_hold_caption(outcome, run.hold_phase()))
     .collect())
+}
+
+/// A figure against `t` of a run that held after `t_end` says what its shaded band is.
+fn with_hold_caption(outcome: Outcome, hold: Option<(f64, f64)>) -> Outcome {
+    match (outcome, hold) {
+        (Outcome::Rendered(mut r), Some((t_end, until))) if r.kind.shades_hold() => {
+            r.caption.push_str(&format!(
+                " The shaded band from t_end = {t_end} to hold_until = {until} is the hold \
+                 phase: the generator stands still, the reference and the gains stay at their \
+                 values at t_end."
+            ));
+            Outcome::Rendered(r)
+        }
+        (outcome, _) => outcome,
+    }
 }
 
 /// Tick spacing and measured latency, from the coordinator's `clock.csv`; nothing for an
@@ -191,7 +220,8 @@ fn tick_timing(run: &RunData, dir: &Path) -> Result<Option<Outcome>, ReportError
     );
     let kept = match &r.pace {
         Some(p) => format!(
-            " Paced at speed {}: every tick was on time up to t_kept = {} (eps_kept = {:.3e});              the largest lateness was {:.3} ms{}.",
+            " Paced at speed {}: every tick was on time up to t_kept = {} (eps_kept = {:.3e}); \
+             the largest lateness was {:.3} ms{}.",
             p.speed,
             p.t_kept,
             p.eps_kept,
