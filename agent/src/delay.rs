@@ -41,10 +41,10 @@ impl<P: AgentPort> AgentPort for Delayed<P> {
         self.port.read_neighbours(tag, out)
     }
 
-    fn report_done(&mut self, tag: Tag, status: u32) -> Result<(), Self::Error> {
+    fn report_done(&mut self, tag: Tag, status: u32, error_norm: f64) -> Result<(), Self::Error> {
         if !self.delay.is_zero() {
             std::thread::sleep(self.delay);
         }
-        self.port.report_done(tag, status)
+        self.port.report_done(tag, status, error_norm)
     }
 }

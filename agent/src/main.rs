@@ -143,12 +143,17 @@ fn run_over<T: Transport>(transport: &T, cli: &Cli, setup: Setup) -> Result<()> 
     let mut tick_wait = Duration::from_millis(spec.runtime.stage_timeout_ms) * 2;
     // Paced, the clock sleeps until a tick is due: at most the longest tick spacing.
     if let Some(speed) = cli.pace.speed() {
-        let longest = scenario
-            .schedule()
-            .ticks
-            .iter()
-            .map(|x| x.t_next - x.t)
-            .fold(0.0, f64::max);
+        let schedule = scenario.schedule();
+        let longest = if schedule.is_adaptive() {
+            // Its ticks are not known beforehand: at most the whole run.
+            schedule.t_end - spec.t0
+        } else {
+            schedule
+                .ticks
+                .iter()
+                .map(|x| x.t_next - x.t)
+                .fold(0.0, f64::max)
+        };
         tick_wait += Duration::from_secs_f64((longest / speed).min(1e6));
     }
     let stages = spec.schedule.scheme.stages() as u32;

@@ -70,13 +70,14 @@ pub fn run(args: &RunArgs) -> Result<()> {
         }
     }
     let horizon = scenario.horizon();
-    let progress_every = (schedule.len() / 10).max(1);
+    let expected = scenario.expected_ticks();
+    let progress_every = (expected / 10).max(1);
     let mut last_progress = Instant::now();
     let on_tick = |ticks: usize, tick: &Tick| {
-        if last_progress.elapsed() >= PROGRESS_PERIOD || ticks == schedule.len() {
+        if last_progress.elapsed() >= PROGRESS_PERIOD || ticks == expected {
             println!(
                 "{PROGRESS} {ticks} {} {:?} {:?}",
-                schedule.len(),
+                expected,
                 tick.t_next,
                 horizon.mu(tick.t_next)
             );
@@ -85,7 +86,7 @@ pub fn run(args: &RunArgs) -> Result<()> {
         if ticks.is_multiple_of(progress_every) {
             tracing::info!(
                 tick = ticks,
-                of = schedule.len(),
+                of = expected,
                 t = tick.t_next,
                 mu = horizon.mu(tick.t_next),
                 "progress"
@@ -104,6 +105,8 @@ pub fn run(args: &RunArgs) -> Result<()> {
         outcome.wall_seconds,
         outcome.failure.clone(),
     );
+    record.accepted_steps = outcome.accepted_steps as usize;
+    record.rejected_steps = outcome.rejected_steps as usize;
     record.pace = args.pace.speed().map(|speed| {
         PaceRecord::from_timings(
             speed,

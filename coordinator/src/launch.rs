@@ -69,7 +69,7 @@ pub fn run(args: &LaunchArgs, log_format: LogFormat) -> Result<()> {
     crate::clean::before_launch();
     let console = Console::new(
         args.quiet,
-        scenario.schedule().len() as u64,
+        scenario.expected_ticks() as u64,
         log_format == LogFormat::Json,
     );
     let runtime = tokio::runtime::Builder::new_current_thread()

@@ -27,6 +27,7 @@ fn to_record(sample: &ObservedSample) -> WireRecord {
             stage: d.stage,
             agent: d.agent,
             status: d.status,
+            error_norm: d.error_norm,
         },
         WireMessage::Estimate { header, varpi } => WireRecord::Estimate {
             agent: header.agent,

@@ -64,7 +64,7 @@ pub fn run(args: &SimulateArgs) -> Result<()> {
         .map(|(i, p)| AgentOutcome::from_rows(p.id, &sim.rows[i], sim.peak_u[i]))
         .collect();
     let failure = sim.failure.clone();
-    let record = RunRecord::new(
+    let mut record = RunRecord::new(
         &scenario,
         "in-process",
         sim.ticks,
@@ -72,6 +72,8 @@ pub fn run(args: &SimulateArgs) -> Result<()> {
         wall_seconds,
         failure,
     );
+    record.accepted_steps = sim.accepted_steps as usize;
+    record.rejected_steps = sim.rejected_steps as usize;
     let summary =
         output::summarize(&scenario, &privates, &outcomes, record).map_err(anyhow::Error::msg)?;
     for w in &summary.warnings {

@@ -121,6 +121,7 @@ pub fn markdown(run: &RunData, figures: &[Outcome]) -> String {
     let (spacing, clock) = match spec.schedule.spacing {
         Spacing::UniformS => ("uniform-s", "s"),
         Spacing::UniformT => ("uniform-t", "t"),
+        Spacing::Adaptive => ("adaptive", "s"),
     };
     let _ = writeln!(
         md,

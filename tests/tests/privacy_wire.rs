@@ -5,7 +5,8 @@
 //! * each agent's `varpi` service is published only by that agent: its single publisher port
 //!   belongs to node `agent-<index>` of that agent's process, every sample on it comes from
 //!   that port and carries the agent's own index;
-//! * no payload type has room for anything but `(k, stage, varpi)` and clock data: the types
+//! * no payload type has room for anything but `(k, stage, varpi)`, clock data and the done
+//!   reports' error norm (0 in every report of a fixed schedule, checked here): the types
 //!   declared by the services are exactly the wire types, field by field and byte by byte, and
 //!   every estimate holds exactly `dimension` values;
 //! * the spy saw the real traffic: the estimates equal the agents' trajectory files and the
@@ -273,12 +274,14 @@ fn field_bytes() -> (usize, usize, usize, usize) {
         agent,
         status,
         kind,
+        error_norm,
     } = Done::default();
     let done = size_of_val(&k)
         + size_of_val(&stage)
         + size_of_val(&agent)
         + size_of_val(&status)
-        + size_of_val(&kind);
+        + size_of_val(&kind)
+        + size_of_val(&error_norm);
     let PublicKey { agent, key } = PublicKey::default();
     let public_key = size_of_val(&agent) + size_of_val(&key);
     (tick, header, done, public_key)
@@ -486,7 +489,7 @@ fn check_the_wire(masked: bool) {
     let (tick_bytes, header_bytes, done_bytes, key_bytes) = field_bytes();
     assert_eq!((tick_bytes, size_of::<WireTick>()), (56, 56));
     assert_eq!((header_bytes, size_of::<EstimateHeader>()), (16, 16));
-    assert_eq!((done_bytes, size_of::<Done>()), (24, 24));
+    assert_eq!((done_bytes, size_of::<Done>()), (32, 32));
     assert_eq!((key_bytes, size_of::<PublicKey>()), (36, 36));
     let unit = ("()".to_owned(), 0, 1, false);
     let iceoryx_header = layout(&rec.service(&clock, ps)["header"]);
@@ -503,7 +506,7 @@ fn check_the_wire(masked: bool) {
     assert_eq!(u64_of(&s["max_writers"]), 1, "one clock publisher");
     assert_eq!(u64_of(&s["max_readers"]), (n + OBSERVER_SLOTS) as u64);
     let s = rec.service(&done, ps);
-    assert_eq!(layout(&s["payload"]), fixed::<Done>("dptco.wire.Done.v1"));
+    assert_eq!(layout(&s["payload"]), fixed::<Done>("dptco.wire.Done.v2"));
     assert_eq!(layout(&s["user_header"]), unit);
     assert_eq!(u64_of(&s["max_writers"]), n as u64);
     assert_eq!(u64_of(&s["max_readers"]), (1 + OBSERVER_SLOTS) as u64);
@@ -735,6 +738,9 @@ fn check_the_wire(masked: bool) {
     for s in rec.samples_of(&done) {
         assert_eq!(s["type"], "done");
         assert_eq!(u64_of(&s["status"]), Done::STATUS_OK as u64, "{s}");
+        // The error norm exists for error-controlled ticks only: on a fixed schedule it is 0
+        // in every report (tests/adaptive.rs checks what it is on an adaptive one).
+        assert_eq!(f64_of(&s["error_norm"]).to_bits(), 0.0f64.to_bits(), "{s}");
         let agent = u64_of(&s["agent"]);
         assert_eq!(sender(s), dptco_iox::agent_node_name(agent as usize), "{s}");
         per_agent.entry(agent).or_default().push(s);

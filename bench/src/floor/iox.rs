@@ -316,6 +316,7 @@ where
             agent,
             status: Done::STATUS_OK,
             kind: kind as u32,
+            error_norm: 0.0,
         };
         reports.send_copy(d).map_err(ctx("send done"))?;
         wake.notify().map_err(ctx("notify done"))?;

@@ -62,6 +62,6 @@ pub fn agent(plan: &Plan, index: usize) -> Result<()> {
         let tag = Tag::new(tick.k, stage);
         link.read_neighbours(tag, &mut inputs)?;
         link.publish_estimate(Tag::new(tick.k + 1, 0), &own)?;
-        link.report_done(tag, Done::STATUS_OK)?;
+        link.report_done(tag, Done::STATUS_OK, 0.0)?;
     }
 }

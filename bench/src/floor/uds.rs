@@ -22,7 +22,7 @@ use std::os::unix::net::{UnixListener, UnixStream};
 use std::time::{Duration, Instant};
 
 const TICK_BYTES: usize = 56;
-const DONE_BYTES: usize = 24;
+const DONE_BYTES: usize = 32;
 /// Round number, stage and sender ahead of the values of an estimate.
 const ESTIMATE_HEADER_BYTES: usize = 16;
 
@@ -69,6 +69,7 @@ fn encode_done(d: &Done) -> [u8; DONE_BYTES] {
     b[12..16].copy_from_slice(&d.agent.to_le_bytes());
     b[16..20].copy_from_slice(&d.status.to_le_bytes());
     b[20..24].copy_from_slice(&d.kind.to_le_bytes());
+    b[24..32].copy_from_slice(&d.error_norm.to_le_bytes());
     b
 }
 
@@ -79,6 +80,7 @@ fn decode_done(b: &[u8; DONE_BYTES]) -> Done {
         agent: u32_at(b, 12),
         status: u32_at(b, 16),
         kind: u32_at(b, 20),
+        error_norm: f64_at(b, 24),
     }
 }
 
@@ -89,6 +91,7 @@ fn done(kind: DoneKind, k: u64, agent: u32) -> Done {
         agent,
         status: Done::STATUS_OK,
         kind: kind as u32,
+        error_norm: 0.0,
     }
 }
 

@@ -38,6 +38,9 @@ pub struct ScenarioArgs {
     /// Override the tick spacing.
     #[arg(long, value_enum)]
     pub spacing: Option<SpacingArg>,
+    /// Override the relative tolerance of an adaptive schedule (`schedule.rtol`).
+    #[arg(long)]
+    pub rtol: Option<f64>,
     /// Override the privacy mode (`masked`: pairwise zero-sum masks of p_i(t0), see PRIVACY.md).
     #[arg(long, value_enum)]
     pub privacy: Option<PrivacyArg>,
@@ -64,6 +67,10 @@ pub enum SchemeArg {
     Heun,
     /// Classic RK4.
     Rk4,
+    /// Bogacki-Shampine 3(2), with an error estimate.
+    Bs32,
+    /// Dormand-Prince 5(4), with an error estimate.
+    Dp54,
 }
 
 /// `--spacing` values.
@@ -73,6 +80,8 @@ pub enum SpacingArg {
     UniformS,
     /// Uniform in t.
     UniformT,
+    /// Error-controlled steps in s (needs bs32 or dp54).
+    Adaptive,
 }
 
 impl ScenarioArgs {
@@ -88,11 +97,15 @@ impl ScenarioArgs {
                 SchemeArg::Euler => Scheme::Euler,
                 SchemeArg::Heun => Scheme::Heun,
                 SchemeArg::Rk4 => Scheme::Rk4,
+                SchemeArg::Bs32 => Scheme::Bs32,
+                SchemeArg::Dp54 => Scheme::Dp54,
             }),
             spacing: self.spacing.map(|s| match s {
                 SpacingArg::UniformS => Spacing::UniformS,
                 SpacingArg::UniformT => Spacing::UniformT,
+                SpacingArg::Adaptive => Spacing::Adaptive,
             }),
+            rtol: self.rtol,
             privacy: self.privacy.map(|p| match p {
                 PrivacyArg::Plain => PrivacyMode::Plain,
                 PrivacyArg::Masked => PrivacyMode::Masked,
@@ -118,6 +131,7 @@ impl ScenarioArgs {
         num("--mu-max", self.mu_max);
         num("--prescribed-time", self.big_t);
         num("--max-step", self.max_step);
+        num("--rtol", self.rtol);
         num("--mask-scale", self.mask_scale);
         if let Some(s) = self.scheme {
             out.extend([

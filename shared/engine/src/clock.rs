@@ -7,6 +7,7 @@
 //! `ln mu` and a safeguarded Newton/bisection root-finder for the inverse.
 
 use crate::gains::{GainFn, Horizon};
+use crate::step_control::{AdaptiveTicks, StepControl};
 use serde::{Deserialize, Serialize};
 
 /// The natural clock of a generator gain `alpha` over a horizon.
@@ -170,6 +171,22 @@ pub enum Spacing {
     UniformS,
     /// Uniform in `t` (for comparison only: wasteful near `T`).
     UniformT,
+    /// Error-controlled steps in `s` (`schedule.rtol`, `schedule.atol`), at most `max_step`:
+    /// the coordinator chooses each step from the agents' error estimates
+    /// ([`crate::step_control`]). Where a fixed schedule's length or steps are asked for, it
+    /// counts as `uniform-s` at `max_step` (its densest possible steps are no larger).
+    Adaptive,
+}
+
+impl Spacing {
+    /// The spacing's name as written in `schedule.spacing`.
+    pub fn name(self) -> &'static str {
+        match self {
+            Spacing::UniformS => "uniform-s",
+            Spacing::UniformT => "uniform-t",
+            Spacing::Adaptive => "adaptive",
+        }
+    }
 }
 
 /// One tick of the schedule: the interval `[t, t_next]`, i.e. `[s, s + h]`. The one tick type
@@ -195,10 +212,13 @@ pub struct Tick {
 /// The whole tick schedule of a run, from `t0` to `t_end`.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Schedule {
-    /// The ticks, in order; the last one ends at `t_end`.
+    /// The ticks, in order; the last one ends at `t_end`. Empty for an adaptive schedule.
     pub ticks: Vec<Tick>,
     /// End time of the schedule.
     pub t_end: f64,
+    /// An adaptive schedule: the tick source in its initial state (its ticks are made during
+    /// the run, from the agents' error estimates).
+    pub adaptive: Option<AdaptiveTicks>,
 }
 
 impl Schedule {
@@ -207,7 +227,7 @@ impl Schedule {
     /// a caller can refuse a schedule too long to build (see `scenario::MAX_TICKS`).
     pub fn tick_count(clock: &NaturalClock, t_end: f64, max_step: f64, spacing: Spacing) -> f64 {
         let span = match spacing {
-            Spacing::UniformS => clock.s_of_t(t_end),
+            Spacing::UniformS | Spacing::Adaptive => clock.s_of_t(t_end),
             Spacing::UniformT => t_end - clock.horizon.t0,
         };
         if !(span.is_finite() && span > 0.0) {
@@ -222,7 +242,7 @@ impl Schedule {
     pub fn first_step(clock: &NaturalClock, t_end: f64, max_step: f64, spacing: Spacing) -> f64 {
         let n = Self::tick_count(clock, t_end, max_step, spacing);
         match spacing {
-            Spacing::UniformS => clock.s_of_t(t_end) / n,
+            Spacing::UniformS | Spacing::Adaptive => clock.s_of_t(t_end) / n,
             Spacing::UniformT => {
                 let t0 = clock.horizon.t0;
                 let t1 = if n <= 1.0 {
@@ -241,7 +261,7 @@ impl Schedule {
     pub fn largest_step(clock: &NaturalClock, t_end: f64, max_step: f64, spacing: Spacing) -> f64 {
         let n = Self::tick_count(clock, t_end, max_step, spacing);
         match spacing {
-            Spacing::UniformS => clock.s_of_t(t_end) / n,
+            Spacing::UniformS | Spacing::Adaptive => clock.s_of_t(t_end) / n,
             Spacing::UniformT => {
                 let t0 = clock.horizon.t0;
                 // The last tick starts where `build` puts it: t0 + (n - 1) dt.
@@ -259,7 +279,7 @@ impl Schedule {
     /// step of the schedule in `s` exceeds `step` (`> 0`), up to rounding.
     pub fn max_step_for(clock: &NaturalClock, t_end: f64, step: f64, spacing: Spacing) -> f64 {
         match spacing {
-            Spacing::UniformS => step,
+            Spacing::UniformS | Spacing::Adaptive => step,
             Spacing::UniformT => {
                 let s_end = clock.s_of_t(t_end);
                 let t0 = clock.horizon.t0;
@@ -273,13 +293,14 @@ impl Schedule {
         }
     }
 
-    /// Build the schedule: `n = ceil(span / max_step)` equal steps (in `s` or in `t`), so the
-    /// last tick ends exactly at `t_end`.
+    /// Build the schedule: `n = ceil(span / max_step)` equal steps (in `s` or in `t`; `adaptive`
+    /// counts as `uniform-s`, see [`Schedule::adaptive`] for its own), so the last tick ends
+    /// exactly at `t_end`.
     pub fn build(clock: &NaturalClock, t_end: f64, max_step: f64, spacing: Spacing) -> Schedule {
         let t0 = clock.horizon.t0;
         let mut ticks = Vec::new();
         match spacing {
-            Spacing::UniformS => {
+            Spacing::UniformS | Spacing::Adaptive => {
                 let s_end = clock.s_of_t(t_end);
                 let n = (s_end / max_step).ceil().max(1.0) as u64;
                 let h = s_end / n as f64;
@@ -326,7 +347,25 @@ impl Schedule {
                 }
             }
         }
-        Schedule { ticks, t_end }
+        Schedule {
+            ticks,
+            t_end,
+            adaptive: None,
+        }
+    }
+
+    /// An adaptive schedule from `t0` to `t_end` (no tick made yet).
+    pub fn adaptive(clock: &NaturalClock, t_end: f64, control: StepControl) -> Schedule {
+        Schedule {
+            ticks: Vec::new(),
+            t_end,
+            adaptive: Some(AdaptiveTicks::new(control, *clock, t_end)),
+        }
+    }
+
+    /// Whether the ticks are error-controlled (made during the run).
+    pub fn is_adaptive(&self) -> bool {
+        self.adaptive.is_some()
     }
 
     /// Number of ticks.

@@ -43,6 +43,9 @@ pub enum StageOutcome {
     Continue,
     /// The tick is complete; this is the agent's state at its end.
     TickComplete(Row),
+    /// Error-controlled ticks: the previous attempt was accepted (this is the row at its end)
+    /// and this stage began the next one; more stages follow.
+    Accepted(Row),
 }
 
 /// Why an agent stopped.
@@ -77,6 +80,22 @@ pub enum EngineError {
     /// A mask of `p_i(t0)` was given with the wrong length or after the first stage.
     #[error("cannot mask p_i(t0): {0}")]
     Mask(String),
+    /// Error-controlled ticks: a tick starts neither where the attempt in trial started (a
+    /// redo) nor where it ended (the next step).
+    #[error(
+        "tick {k} starts at t = {t:?}, neither the start ({start:?}) nor the end ({end:?}) of \
+         the step in trial"
+    )]
+    OutOfStep {
+        /// Tick.
+        k: u64,
+        /// Its start.
+        t: f64,
+        /// Start of the step in trial.
+        start: f64,
+        /// End of the step in trial.
+        end: f64,
+    },
     /// The stage number is outside the scheme.
     #[error("stage {stage} does not exist in a {stages}-stage scheme")]
     BadStage {
@@ -121,6 +140,42 @@ pub struct AgentParams {
     pub hold_from: Option<f64>,
     /// Tolerances of the local stiff integrator.
     pub stiff: StiffOptions,
+    /// `spacing = "adaptive"`: the tolerance of the generator's error estimate. Each step is
+    /// then tried first and kept only once the coordinator accepts it.
+    pub step_tolerance: Option<StepTolerance>,
+}
+
+/// The tolerance of error-controlled ticks (`schedule.rtol`, `schedule.atol`).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct StepTolerance {
+    /// Relative tolerance.
+    pub rtol: f64,
+    /// Absolute tolerance.
+    pub atol: f64,
+}
+
+/// What a tick mutates, saved at the start of a step in trial so that a rejected step is
+/// redone from exactly the same state.
+#[derive(Debug, Clone)]
+struct Saved {
+    generator: Generator,
+    tracking: TrackingLoop,
+    hold: ReferenceHold,
+    last_row: Row,
+}
+
+/// A step in trial (error-controlled ticks): tried, not yet accepted or rejected.
+#[derive(Debug, Clone)]
+struct Trial {
+    /// The attempt's tick.
+    tick: Tick,
+    /// The state at its start.
+    saved: Saved,
+    /// The neighbours' values its stage 0 read: the same values a redo's stage 0 needs, since
+    /// the state at the step's start is unchanged.
+    inputs0: Vec<Vec<f64>>,
+    /// The row at its end, once its last stage has run.
+    row: Option<Row>,
 }
 
 /// One agent's complete private state.
@@ -137,6 +192,9 @@ pub struct AgentEngine {
     hold_from: Option<f64>,
     last_row: Row,
     hold: ReferenceHold,
+    step_tolerance: Option<StepTolerance>,
+    trial: Option<Trial>,
+    error_norm: f64,
 }
 
 /// The window, in ticks, over which a Section VI agent's generator must stay still in `f64`
@@ -195,6 +253,7 @@ impl AgentEngine {
             t0,
             hold_from,
             stiff,
+            step_tolerance,
         } = params;
         let offset = objective.output_offset();
         let generator = Generator::new(scheme, varpi0.clone(), p0.clone());
@@ -226,7 +285,75 @@ impl AgentEngine {
             hold_from,
             last_row,
             hold: ReferenceHold::default(),
+            step_tolerance,
+            trial: None,
+            error_norm: 0.0,
         })
+    }
+
+    /// Error-controlled ticks: the local error norm of the step whose last stage ran last
+    /// (at most 1: within tolerance); 0 with a fixed schedule.
+    pub fn error_norm(&self) -> f64 {
+        self.error_norm
+    }
+
+    /// Error-controlled ticks, at the end of the run: the row of the last step tried, which
+    /// the coordinator accepted (it stops only after an accepted step). `None` with a fixed
+    /// schedule (every row was given at its tick) or when no step was tried.
+    pub fn conclude(&mut self) -> Option<Row> {
+        let row = self.trial.take()?.row?;
+        self.last_row = row.clone();
+        Some(row)
+    }
+
+    /// Stage 0 of an error-controlled tick: settle the step in trial (accepted if `tick`
+    /// starts at its end, rejected if at its start: then restore the saved state and read the
+    /// saved inputs), then save the state for this one. Returns the accepted row, if any.
+    fn begin_trial(
+        &mut self,
+        tick: &Tick,
+        neighbour_varpi: &[&[f64]],
+    ) -> Result<(Option<Row>, Vec<Vec<f64>>), EngineError> {
+        let mut accepted = None;
+        let mut inputs0: Vec<Vec<f64>> = neighbour_varpi.iter().map(|v| v.to_vec()).collect();
+        if let Some(trial) = self.trial.take() {
+            let end = trial.row.as_ref().map(|r| r.t);
+            if tick.t == trial.tick.t && tick.k > trial.tick.k {
+                // Rejected: every agent restores the same state and redoes the step.
+                let Saved {
+                    generator,
+                    tracking,
+                    hold,
+                    last_row,
+                } = trial.saved;
+                self.generator = generator;
+                self.tracking = tracking;
+                self.hold = hold;
+                self.last_row = last_row;
+                inputs0 = trial.inputs0;
+            } else if Some(tick.t) == end && tick.t == trial.tick.t_next {
+                accepted = trial.row;
+            } else {
+                return Err(EngineError::OutOfStep {
+                    k: tick.k,
+                    t: tick.t,
+                    start: trial.tick.t,
+                    end: trial.tick.t_next,
+                });
+            }
+        }
+        self.trial = Some(Trial {
+            tick: *tick,
+            saved: Saved {
+                generator: self.generator.clone(),
+                tracking: self.tracking.clone(),
+                hold: self.hold.clone(),
+                last_row: self.last_row.clone(),
+            },
+            inputs0: inputs0.clone(),
+            row: None,
+        });
+        Ok((accepted, inputs0))
     }
 
     /// The agent's id.
@@ -308,6 +435,15 @@ impl AgentEngine {
             return Err(EngineError::BadStage { stage, stages });
         }
         self.started = true;
+        let mut accepted = None;
+        let saved_inputs;
+        let mut neighbour_varpi = neighbour_varpi;
+        let redo_refs: Vec<&[f64]>;
+        if self.step_tolerance.is_some() && stage == 0 {
+            (accepted, saved_inputs) = self.begin_trial(tick, neighbour_varpi)?;
+            redo_refs = saved_inputs.iter().map(Vec::as_slice).collect();
+            neighbour_varpi = &redo_refs;
+        }
         let inputs: Vec<(&[f64], f64)> = neighbour_varpi
             .iter()
             .zip(&self.neighbours)
@@ -324,7 +460,13 @@ impl AgentEngine {
             });
         }
         if !done {
-            return Ok(StageOutcome::Continue);
+            return Ok(match accepted {
+                Some(row) => StageOutcome::Accepted(row),
+                None => StageOutcome::Continue,
+            });
+        }
+        if let Some(tol) = self.step_tolerance {
+            self.error_norm = self.generator.error_norm(tick.h, tol.rtol, tol.atol);
         }
         let dense = self.generator.finish_step(tick.h);
         let row = match &self.hold.value {
@@ -336,6 +478,11 @@ impl AgentEngine {
         };
         self.update_hold(tick);
         self.last_row = row.clone();
+        if let Some(trial) = &mut self.trial {
+            // In trial: the row is given once the coordinator accepts the step.
+            trial.row = Some(row);
+            return Ok(StageOutcome::Continue);
+        }
         Ok(StageOutcome::TickComplete(row))
     }
 

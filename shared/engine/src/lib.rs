@@ -4,7 +4,7 @@
 //! ([`gains`], [`clock`]), objectives ([`objective`], the data families' samples in [`data_fit`]), the distributed generator
 //! ([`generator`]), plants and controllers ([`plant`], [`controller`]), the local tracking loop
 //! and its stiff integrator ([`tracking`], [`stiff`]), one agent's whole state ([`engine`]) and
-//! the centralised solver used to judge runs ([`solver`], its double-double gradients in
+//! the step controller of error-controlled ticks ([`step_control`]), the centralised solver used to judge runs ([`solver`], its double-double gradients in
 //! [`refine`]) and the accuracy planner
 //! ([`planner`]). Every input arrives as a plain
 //! value; file formats, transports and key material live in the crates above this one. The
@@ -22,6 +22,7 @@ pub mod planner;
 pub mod plant;
 pub mod refine;
 pub mod solver;
+pub mod step_control;
 pub mod stiff;
 pub mod tracking;
 

@@ -199,8 +199,15 @@ impl Linearisation {
         let ha = &self.matrix * h;
         // Horner: I + hA (I + hA/2 (I + hA/3 (I + hA/4))).
         let mut r = DMatrix::identity(size, size);
-        for j in (1..=scheme.stages()).rev() {
+        for j in (1..=scheme.taylor_degree()).rev() {
             r = DMatrix::identity(size, size) + &ha * r / j as f64;
+        }
+        if let Some((power, c)) = scheme.stability_tail() {
+            let mut tail = DMatrix::identity(size, size);
+            for _ in 0..power {
+                tail = &ha * tail;
+            }
+            r += tail * c;
         }
         r
     }
@@ -208,8 +215,15 @@ impl Linearisation {
     /// The error after one step of size `h` from `x` (the stages applied to a vector).
     pub fn step(&self, scheme: Scheme, h: f64, x: &DVector<f64>) -> DVector<f64> {
         let mut acc = x.clone();
-        for j in (1..=scheme.stages()).rev() {
+        for j in (1..=scheme.taylor_degree()).rev() {
             acc = x + &self.matrix * acc * (h / j as f64);
+        }
+        if let Some((power, c)) = scheme.stability_tail() {
+            let mut tail = x.clone();
+            for _ in 0..power {
+                tail = &self.matrix * tail * h;
+            }
+            acc += tail * c;
         }
         acc
     }
@@ -327,9 +341,12 @@ fn qr_step(h: &mut DMatrix<Complex<f64>>, lo: usize, hi: usize, shift: Complex<f
 pub fn amplification_abs(scheme: Scheme, w: Complex<f64>) -> f64 {
     let mut term = Complex::new(1.0, 0.0);
     let mut sum = term;
-    for j in 1..=scheme.stages() {
+    for j in 1..=scheme.taylor_degree() {
         term *= w / j as f64;
         sum += term;
+    }
+    if let Some((power, c)) = scheme.stability_tail() {
+        sum += w.powi(power) * c;
     }
     sum.norm()
 }
@@ -343,8 +360,8 @@ pub fn stable_step(scheme: Scheme, eigenvalues: &[Complex<f64>]) -> f64 {
         if size == 0.0 {
             continue;
         }
-        // Every region reaches no further than 3 from 0 along any ray.
-        let top = 3.0 / size;
+        // Every region reaches no further than `stability_reach` from 0 along any ray.
+        let top = scheme.stability_reach() / size;
         let grid = 3000;
         let mut last_ok = 0.0;
         let mut first_bad = None;

@@ -178,7 +178,10 @@ enum Design {
     Adaptive(Adaptive),
 }
 
-/// One agent's plant and controller, integrated tick by tick.
+/// One agent's plant and controller, integrated tick by tick. `Clone` saves the whole state
+/// (the integrator's step history included), so that a rejected error-controlled step is redone
+/// from exactly where it started.
+#[derive(Debug, Clone)]
 pub struct TrackingLoop {
     design: Design,
     plant: Plant,

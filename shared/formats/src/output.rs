@@ -433,10 +433,18 @@ pub struct RunRecord {
     pub t0: f64,
     /// Scheduled end time.
     pub t_end: f64,
-    /// Ticks in the schedule.
+    /// Ticks in the schedule (an adaptive schedule: the ticks the run made, as `ticks`).
     pub scheduled_ticks: usize,
-    /// Completed ticks.
+    /// Completed ticks (an adaptive schedule: every attempt, accepted or rejected).
     pub ticks: usize,
+    /// Ticks whose step was kept: every tick of a fixed schedule, the accepted attempts of an
+    /// adaptive one (one trajectory row each).
+    #[serde(default)]
+    pub accepted_steps: usize,
+    /// Adaptive schedule: attempts whose step was rejected (by the agents' largest error
+    /// norm) and redone; 0 for a fixed schedule.
+    #[serde(default)]
+    pub rejected_steps: usize,
     /// Completed exchange rounds.
     pub rounds: usize,
     /// Wall time of the run.
@@ -504,8 +512,14 @@ impl RunRecord {
             big_t: scenario.spec.big_t,
             t0: scenario.spec.t0,
             t_end: scenario.t_end(),
-            scheduled_ticks: schedule.len(),
+            scheduled_ticks: if schedule.is_adaptive() {
+                ticks
+            } else {
+                schedule.len()
+            },
             ticks,
+            accepted_steps: ticks,
+            rejected_steps: 0,
             rounds,
             wall_seconds,
             failure,

@@ -379,7 +379,8 @@ fn predict(model: &Model, scenario: &Scenario) -> f64 {
     let (clock, t_end) = (scenario.clock(), scenario.t_end());
     let count = Schedule::tick_count(&clock, t_end, schedule.max_step, schedule.spacing);
     match schedule.spacing {
-        Spacing::UniformS => {
+        // Adaptive: at most `max_step`, as uniform-s there (its early steps are smaller).
+        Spacing::UniformS | Spacing::Adaptive => {
             let h = clock.s_of_t(t_end) / count;
             let x = EqualSteps::new(&model.lin, schedule.scheme, h).apply(count as u64, &model.x0);
             model.lin.varpi_error(&x)

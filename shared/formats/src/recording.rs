@@ -19,7 +19,7 @@ use std::path::Path;
 use thiserror::Error;
 
 /// Format version written in every header.
-pub const VERSION: u32 = 2;
+pub const VERSION: u32 = 3;
 
 /// File name of a run's recording inside its output directory.
 pub const FILE_NAME: &str = "recording.postcard";
@@ -61,6 +61,8 @@ pub enum WireRecord {
         agent: u32,
         /// Status code.
         status: u32,
+        /// The agent's error norm (error-controlled ticks, last stage; else 0).
+        error_norm: f64,
     },
     /// An estimate (`dptco/<run>/varpi/<agent>`).
     Estimate {
@@ -354,6 +356,7 @@ mod tests {
                 stage: 0,
                 agent: 1,
                 status: 0,
+                error_norm: 0.25,
             },
             WireRecord::Estimate {
                 agent: 0,

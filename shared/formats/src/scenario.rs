@@ -16,10 +16,12 @@ use crate::topology::{self, Topology, TopologyError};
 use dptco_engine::clock::{NaturalClock, Schedule, Spacing, Tick};
 use dptco_engine::controller::Controller;
 use dptco_engine::engine::AgentParams;
+use dptco_engine::engine::StepTolerance;
 use dptco_engine::gains::{GainFn, Horizon};
 use dptco_engine::generator::Scheme;
 use dptco_engine::objective::Objective;
 use dptco_engine::plant::Plant;
+use dptco_engine::step_control::StepControl;
 use dptco_engine::stiff::StiffOptions;
 use dptco_engine::tracking::LoopGains;
 use serde::{Deserialize, Serialize};
@@ -162,9 +164,54 @@ pub struct ScheduleSpec {
     /// Largest step: in `s` for `uniform-s`, in `t` for `uniform-t`.
     #[serde(default = "default_max_step")]
     pub max_step: f64,
-    /// `uniform-s` (default) or `uniform-t`.
+    /// `uniform-s` (default), `uniform-t` or `adaptive` (error-controlled steps in `s`, at
+    /// most `max_step`; needs a scheme with an embedded pair, `bs32` or `dp54`).
     #[serde(default)]
     pub spacing: Spacing,
+    /// `adaptive`: the relative tolerance of each step's local error (default
+    /// [`DEFAULT_STEP_RTOL`]).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub rtol: Option<f64>,
+    /// `adaptive`: the absolute tolerance (default: `rtol`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub atol: Option<f64>,
+    /// `adaptive`: the first step to try, in `s` (default `min(max_step, rtol^(1/(q+1)))`,
+    /// `q` the order of the scheme's error estimate).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub first_step: Option<f64>,
+}
+
+/// The default `schedule.rtol` of an adaptive schedule.
+pub const DEFAULT_STEP_RTOL: f64 = 1e-6;
+
+/// The smallest `schedule.rtol` accepted: below it the error estimate is rounding.
+pub const MIN_STEP_RTOL: f64 = 1e-13;
+
+impl ScheduleSpec {
+    /// The tolerance of an adaptive schedule (`None` for a fixed one).
+    pub fn step_tolerance(&self) -> Option<StepTolerance> {
+        (self.spacing == Spacing::Adaptive).then(|| {
+            let rtol = self.rtol.unwrap_or(DEFAULT_STEP_RTOL);
+            StepTolerance {
+                rtol,
+                atol: self.atol.unwrap_or(rtol),
+            }
+        })
+    }
+
+    /// The step controller of an adaptive schedule (`None` for a fixed one).
+    pub fn step_control(&self) -> Option<StepControl> {
+        let tol = self.step_tolerance()?;
+        let order = self.scheme.error_order();
+        let first = self
+            .first_step
+            .unwrap_or_else(|| tol.rtol.powf(1.0 / (order as f64 + 1.0)));
+        Some(StepControl {
+            order,
+            max_step: self.max_step,
+            first_step: first.min(self.max_step),
+        })
+    }
 }
 
 fn default_max_step() -> f64 {
@@ -177,6 +224,9 @@ impl Default for ScheduleSpec {
             scheme: Scheme::default(),
             max_step: default_max_step(),
             spacing: Spacing::default(),
+            rtol: None,
+            atol: None,
+            first_step: None,
         }
     }
 }
@@ -450,6 +500,8 @@ pub struct Overrides {
     pub scheme: Option<Scheme>,
     /// Another spacing.
     pub spacing: Option<Spacing>,
+    /// Another `schedule.rtol` (adaptive spacing).
+    pub rtol: Option<f64>,
     /// Another privacy mode.
     pub privacy: Option<PrivacyMode>,
     /// Another mask scale.
@@ -499,6 +551,70 @@ fn check_vec(file: &Path, field: &str, v: &[f64], m: usize) -> Result<(), Scenar
     Ok(())
 }
 
+/// Refuses bad fields of an adaptive schedule: `rtol` not in `[MIN_STEP_RTOL, 1)`, `atol` or
+/// `first_step` not finite and positive, a scheme without an embedded error estimate, the
+/// hold policy (its ticks have no step to control), and these fields without `adaptive`.
+fn validate_step_tolerance(file: &Path, s: &PublicSpec) -> Result<(), ScenarioError> {
+    let sch = &s.schedule;
+    if sch.spacing != Spacing::Adaptive {
+        for (name, v) in [
+            ("rtol", sch.rtol),
+            ("atol", sch.atol),
+            ("first_step", sch.first_step),
+        ] {
+            if v.is_some() {
+                return Err(invalid(
+                    file,
+                    format!("schedule.{name}"),
+                    format!(
+                        "is read only with spacing = \"adaptive\" (spacing is \"{}\")",
+                        sch.spacing.name()
+                    ),
+                ));
+            }
+        }
+        return Ok(());
+    }
+    if let Some(rtol) = sch.rtol {
+        if !(rtol >= MIN_STEP_RTOL && rtol < 1.0) {
+            return Err(invalid(
+                file,
+                "schedule.rtol",
+                format!("must lie in [{MIN_STEP_RTOL:e}, 1) (below it the error estimate is rounding), got {rtol:?}"),
+            ));
+        }
+    }
+    for (name, v) in [("atol", sch.atol), ("first_step", sch.first_step)] {
+        if let Some(v) = v {
+            if !(v.is_finite() && v > 0.0) {
+                return Err(invalid(
+                    file,
+                    format!("schedule.{name}"),
+                    format!("must be finite and positive, got {v:?}"),
+                ));
+            }
+        }
+    }
+    if !sch.scheme.has_error_estimate() {
+        return Err(invalid(
+            file,
+            "schedule.scheme",
+            format!(
+                "spacing = \"adaptive\" needs a scheme with an embedded error estimate (\"bs32\" or \"dp54\"), got \"{}\"",
+                sch.scheme.name()
+            ),
+        ));
+    }
+    if s.end.policy == EndPolicy::Hold {
+        return Err(invalid(
+            file,
+            "end.policy",
+            "\"hold\" is not available with spacing = \"adaptive\" (a hold tick has no step to control); use a fixed spacing",
+        ));
+    }
+    Ok(())
+}
+
 /// Parse and validate the text of a public scenario file, without loading its topology;
 /// `file` names it in errors. [`Scenario::load`] does this and then applies the overrides.
 pub fn parse_public(file: &Path, text: &str) -> Result<PublicSpec, ScenarioError> {
@@ -529,6 +645,9 @@ impl Scenario {
         }
         if let Some(s) = overrides.spacing {
             spec.schedule.spacing = s;
+        }
+        if let Some(r) = overrides.rtol {
+            spec.schedule.rtol = Some(r);
         }
         if let Some(mode) = overrides.privacy {
             spec.privacy.mode = mode;
@@ -726,8 +845,23 @@ impl Scenario {
         }
     }
 
+    /// The number of ticks a run is expected to make, for progress displays: the schedule's
+    /// length, or for an adaptive schedule the fewest it can make (every step `max_step`).
+    pub fn expected_ticks(&self) -> usize {
+        let s = &self.spec.schedule;
+        match s.spacing {
+            Spacing::Adaptive => {
+                Schedule::tick_count(&self.clock(), self.t_end(), s.max_step, s.spacing) as usize
+            }
+            _ => self.schedule().len(),
+        }
+    }
+
     /// The tick schedule; with `end.policy = "hold"` the hold ticks follow the generator's.
     pub fn schedule(&self) -> Schedule {
+        if let Some(control) = self.spec.schedule.step_control() {
+            return Schedule::adaptive(&self.clock(), self.t_end(), control);
+        }
         let mut schedule = Schedule::build(
             &self.clock(),
             self.t_end(),
@@ -798,6 +932,7 @@ impl Scenario {
                 atol: self.spec.tracking.atol.into(),
                 ..StiffOptions::default()
             },
+            step_tolerance: self.spec.schedule.step_tolerance(),
         })
     }
 
@@ -1046,6 +1181,7 @@ fn validate_public(file: &Path, s: &PublicSpec) -> Result<(), ScenarioError> {
             "must be finite and positive",
         ));
     }
+    validate_step_tolerance(file, s)?;
     if !s.gains.alpha.is_class_k_infinity() {
         return Err(invalid(
             file,

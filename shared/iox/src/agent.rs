@@ -176,7 +176,7 @@ impl AgentLink {
             _services: HeldServices::new(clock, done, estimates, key_services),
             _node: node,
         };
-        link.send_done(DoneKind::Hello, Tag::START, Done::STATUS_OK)?;
+        link.send_done(DoneKind::Hello, Tag::START, Done::STATUS_OK, 0.0)?;
         let tick = link.next_tick(deadline, "the start-up barrier")?;
         match tick.kind() {
             Some(TickKind::Connected) => Ok(link),
@@ -207,13 +207,20 @@ impl AgentLink {
     }
 
     /// Sends a `kind` report tagged `tag` to the coordinator and wakes it.
-    fn send_done(&self, kind: DoneKind, tag: Tag, status: u32) -> Result<(), IpcError> {
+    fn send_done(
+        &self,
+        kind: DoneKind,
+        tag: Tag,
+        status: u32,
+        error_norm: f64,
+    ) -> Result<(), IpcError> {
         self.done.send(Done {
             k: tag.k,
             stage: tag.stage,
             agent: self.agent_u32,
             status,
             kind: kind as u32,
+            error_norm,
         })
     }
 
@@ -363,7 +370,7 @@ impl AgentPort for AgentLink {
     /// Tells the coordinator that the initial estimate is published and the agent waits for the
     /// first tick.
     fn announce_ready(&mut self) -> Result<(), IpcError> {
-        self.send_done(DoneKind::Ready, Tag::START, Done::STATUS_OK)
+        self.send_done(DoneKind::Ready, Tag::START, Done::STATUS_OK, 0.0)
     }
 
     /// Blocks until the next tick arrives: a [`TickKind::Run`] tick is a
@@ -413,8 +420,8 @@ impl AgentPort for AgentLink {
 
     /// Reports round `tag` to the coordinator with `status` ([`Done::STATUS_OK`] or an error
     /// code) and wakes it.
-    fn report_done(&mut self, tag: Tag, status: u32) -> Result<(), IpcError> {
-        self.send_done(DoneKind::Round, tag, status)
+    fn report_done(&mut self, tag: Tag, status: u32, error_norm: f64) -> Result<(), IpcError> {
+        self.send_done(DoneKind::Round, tag, status, error_norm)
     }
 }
 

@@ -10,7 +10,7 @@ use crate::services::{create_node, Access, HeldServices, RunServices};
 use crate::wait::{liveness_of, Liveness};
 use dptco_engine::clock::Tick;
 use dptco_protocol::tag::Tag;
-use dptco_protocol::transport::{CoordinatorPort, LinkOptions, RoundError, RunConfig};
+use dptco_protocol::transport::{worst_norm, CoordinatorPort, LinkOptions, RoundError, RunConfig};
 use dptco_protocol::wire::{Done, DoneKind, TickKind, WireTick};
 use iceoryx2::config::Config;
 use iceoryx2::prelude::*;
@@ -33,6 +33,8 @@ pub struct CoordinatorLink {
     origins: Vec<Option<u128>>,
     last_k: u64,
     stopped: bool,
+    /// The largest error norm of the reports collected by the last wait.
+    round_norm: f64,
     _services: HeldServices,
     _node: Node<Svc>,
 }
@@ -73,6 +75,7 @@ impl CoordinatorLink {
             origins: vec![None; n],
             last_k: 0,
             stopped: false,
+            round_norm: 0.0,
             _services: HeldServices::new(clock, done, estimates, keys),
             _node: node,
         })
@@ -99,6 +102,7 @@ impl CoordinatorLink {
         let n = self.cfg.n_agents;
         let mut got = vec![false; n];
         let mut remaining = n;
+        self.round_norm = 0.0;
         let mut next_check = Instant::now() + LIVENESS_PERIOD;
         let mut check_now = false;
         loop {
@@ -175,6 +179,7 @@ impl CoordinatorLink {
             if done_kind == kind && done.tag() == tag && !got[agent] {
                 got[agent] = true;
                 newly += 1;
+                self.round_norm = worst_norm(self.round_norm, done.error_norm);
             } else {
                 tracing::debug!(
                     agent,
@@ -235,8 +240,9 @@ impl CoordinatorPort for CoordinatorLink {
     /// Blocks until every agent reported round `tag` or `deadline` passes. Fails with
     /// [`RoundError::Reported`] on the first non-zero status, [`RoundError::Dead`] when an agent
     /// process is found dead, [`RoundError::Timeout`] listing the agents still missing.
-    fn wait_round(&mut self, tag: Tag, deadline: Instant) -> Result<(), WaitError> {
-        self.collect(DoneKind::Round, tag, deadline)
+    fn wait_round(&mut self, tag: Tag, deadline: Instant) -> Result<f64, WaitError> {
+        self.collect(DoneKind::Round, tag, deadline)?;
+        Ok(self.round_norm)
     }
 
     /// Broadcasts [`TickKind::Stop`].

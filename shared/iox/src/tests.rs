@@ -163,7 +163,7 @@ fn lockstep_rounds_between_threads_then_nothing_is_left() {
                         x[d] = (x[d] + sum) / (nb.len() + 1) as f64;
                     }
                     link.publish_estimate(tag.next(1), &x)?;
-                    link.report_done(tag, Done::STATUS_OK)?;
+                    link.report_done(tag, Done::STATUS_OK, 0.0)?;
                 }
                 Ok(x)
             })
@@ -216,7 +216,7 @@ fn failures_are_reported_with_the_agent() {
                     "{err}"
                 );
                 let status = if i != 1 { Done::STATUS_OK } else { 42 };
-                link.report_done(tag, status)?;
+                link.report_done(tag, status, 0.0)?;
                 match link.wait_tick(deadline(20)) {
                     Err(IpcError::Aborted { .. }) => Ok(()),
                     other => panic!("expected an abort, got {other:?}"),
@@ -317,7 +317,7 @@ fn an_observer_sees_every_sample_and_only_reads() {
                 while let Some(tag) = round_of(link.wait_tick(deadline(20))?) {
                     link.read_neighbours(tag, &mut nb)?;
                     link.publish_estimate(tag.next(1), &[i as f64, tag.k as f64])?;
-                    link.report_done(tag, Done::STATUS_OK)?;
+                    link.report_done(tag, Done::STATUS_OK, 0.0)?;
                 }
                 Ok(())
             })
@@ -409,7 +409,7 @@ fn keys_are_exchanged_before_the_first_tick() {
                 let mut nb = vec![Vec::new(); 2];
                 link.read_neighbours(tag, &mut nb)?;
                 link.publish_estimate(tag.next(1), &[0.0])?;
-                link.report_done(tag, Done::STATUS_OK)?;
+                link.report_done(tag, Done::STATUS_OK, 0.0)?;
                 assert_eq!(link.wait_tick(deadline(20))?, Command::Stop { k: 0 });
                 Ok(keys)
             })

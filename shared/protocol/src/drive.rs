@@ -23,6 +23,7 @@ use crate::transport::{AgentPort, Command, CoordinatorPort, RoundError, KEY_LEN}
 use crate::wire::Done;
 use dptco_engine::clock::{Schedule, Tick};
 use dptco_engine::engine::{AgentEngine, EngineError, Row, StageOutcome};
+use dptco_engine::step_control::{AdaptiveTicks, StepError};
 use dptco_formats::output::Failure;
 use dptco_formats::pace::{LatePolicy, Pace, TickTiming};
 use dptco_privacy::masks::{self, KeyPair, PrivacyError};
@@ -82,8 +83,12 @@ impl ClockPlan<'_> {
 /// How the coordinator's loop ended, when it got past the start-up.
 #[derive(Debug, Clone, PartialEq)]
 pub struct ClockOutcome {
-    /// Completed ticks.
+    /// Completed ticks (with error-controlled ticks: every attempt, accepted or rejected).
     pub ticks: usize,
+    /// Ticks whose step was kept (all of them with a fixed schedule).
+    pub accepted_steps: u64,
+    /// Error-controlled ticks whose step was rejected and redone.
+    pub rejected_steps: u64,
     /// Completed rounds.
     pub rounds: usize,
     /// Wall time from the start-up barrier to the end of the last round, in seconds.
@@ -107,6 +112,36 @@ pub enum ClockError<E: std::error::Error + 'static> {
     /// The transport failed outside a round wait.
     #[error("transport failure: {0}")]
     Transport(#[source] E),
+}
+
+/// The ticks the coordinator runs: the schedule's list, or those an adaptive schedule makes
+/// from the error norms the agents report.
+enum Ticks<'a> {
+    Fixed(std::slice::Iter<'a, Tick>),
+    Adaptive(AdaptiveTicks),
+}
+
+impl Ticks<'_> {
+    fn next(&mut self) -> Result<Option<Tick>, StepError> {
+        match self {
+            Ticks::Fixed(list) => Ok(list.next().copied()),
+            Ticks::Adaptive(a) => a.next_tick(),
+        }
+    }
+
+    /// The largest error norm the agents reported for the tick just run.
+    fn report(&mut self, error_norm: f64) {
+        if let Ticks::Adaptive(a) = self {
+            a.report(error_norm);
+        }
+    }
+
+    fn counts(&self, ticks: usize) -> (u64, u64) {
+        match self {
+            Ticks::Fixed(_) => (ticks as u64, 0),
+            Ticks::Adaptive(a) => (a.accepted(), a.rejected()),
+        }
+    }
 }
 
 /// The coordinator's loop: waits for every agent, drives every round of the schedule, then
@@ -141,8 +176,34 @@ pub fn run_clock<P: CoordinatorPort>(
     let (mut ticks, mut rounds) = (0usize, 0usize);
     let mut failure = None;
     let mut timings = Vec::with_capacity(plan.schedule.ticks.len());
-    let t0 = plan.schedule.ticks.first().map_or(0.0, |x| x.t);
-    'run: for tick in &plan.schedule.ticks {
+    let t0 = match &plan.schedule.adaptive {
+        Some(a) => a.start(),
+        None => plan.schedule.ticks.first().map_or(0.0, |x| x.t),
+    };
+    let mut source = match &plan.schedule.adaptive {
+        Some(a) => Ticks::Adaptive(a.clone()),
+        None => Ticks::Fixed(plan.schedule.ticks.iter()),
+    };
+    let mut next_k = 0;
+    'run: loop {
+        let tick = match source.next() {
+            Ok(Some(tick)) => tick,
+            Ok(None) => break,
+            Err(e) => {
+                let message = e.to_string();
+                tracing::error!(tick = next_k, "{message}; stopping the run for everyone");
+                failure = Some(Failure {
+                    agent: u32::MAX,
+                    tick: next_k,
+                    stage: 0,
+                    message,
+                });
+                break;
+            }
+        };
+        let tick = &tick;
+        next_k = tick.k + 1;
+        let mut error_norm = 0.0;
         let due_s = plan.pace.speed().map(|speed| (tick.t - t0) / speed);
         if let Some(due) = due_s {
             // Sleep, never spin: the kernel wakes the coordinator no earlier than asked.
@@ -157,23 +218,27 @@ pub fn run_clock<P: CoordinatorPort>(
             let tag = Tag::new(tick.k, stage);
             port.broadcast(tick, stage).map_err(ClockError::Transport)?;
             between(tag);
-            if let Err(e) = port.wait_round(tag, Instant::now() + plan.stage_timeout) {
-                let message = plan.describe(&e);
-                tracing::error!(
-                    tick = tick.k,
-                    stage,
-                    "{message}; stopping the run for everyone"
-                );
-                failure = Some(Failure {
-                    agent: e.agent().map(|a| plan.id_of(a)).unwrap_or(u32::MAX),
-                    tick: tick.k,
-                    stage,
-                    message,
-                });
-                break 'run;
+            match port.wait_round(tag, Instant::now() + plan.stage_timeout) {
+                Ok(norm) => error_norm = norm,
+                Err(e) => {
+                    let message = plan.describe(&e);
+                    tracing::error!(
+                        tick = tick.k,
+                        stage,
+                        "{message}; stopping the run for everyone"
+                    );
+                    failure = Some(Failure {
+                        agent: e.agent().map(|a| plan.id_of(a)).unwrap_or(u32::MAX),
+                        tick: tick.k,
+                        stage,
+                        message,
+                    });
+                    break 'run;
+                }
             }
             rounds += 1;
         }
+        source.report(error_norm);
         let done_s = started.elapsed().as_secs_f64();
         let timing = TickTiming {
             k: tick.k,
@@ -211,6 +276,7 @@ pub fn run_clock<P: CoordinatorPort>(
         }
     }
     let wall_seconds = started.elapsed().as_secs_f64();
+    let (accepted_steps, rejected_steps) = source.counts(ticks);
     if failure.is_some() {
         let _ = port.abort();
     } else {
@@ -218,6 +284,8 @@ pub fn run_clock<P: CoordinatorPort>(
     }
     Ok(ClockOutcome {
         ticks,
+        accepted_steps,
+        rejected_steps,
         rounds,
         wall_seconds,
         failure,
@@ -376,7 +444,13 @@ impl AgentDriver {
         }
         self.give_first_row(on_row).map_err(AgentError::Sink)?;
         let (tick, stage) = match command {
-            Command::Stop { k } => return Ok(Step::Stopped { k }),
+            Command::Stop { k } => {
+                // Error-controlled ticks: the last step tried was accepted.
+                if let Some(row) = self.engine.conclude() {
+                    on_row(&row).map_err(AgentError::Sink)?;
+                }
+                return Ok(Step::Stopped { k });
+            }
             Command::Round { tick, stage } => (tick, stage),
         };
         let tag = Tag::new(tick.k, stage);
@@ -385,9 +459,11 @@ impl AgentDriver {
         let refs: Vec<&[f64]> = self.inputs.iter().map(Vec::as_slice).collect();
         match self.engine.stage(&tick, stage, &refs) {
             Ok(StageOutcome::Continue) => {}
-            Ok(StageOutcome::TickComplete(row)) => on_row(&row).map_err(AgentError::Sink)?,
+            Ok(StageOutcome::TickComplete(row) | StageOutcome::Accepted(row)) => {
+                on_row(&row).map_err(AgentError::Sink)?
+            }
             Err(source) => {
-                port.report_done(tag, Done::status_of(&source))
+                port.report_done(tag, Done::status_of(&source), 0.0)
                     .map_err(AgentError::transport("reporting the failure"))?;
                 return Err(AgentError::Engine {
                     tag,
@@ -398,7 +474,12 @@ impl AgentDriver {
         }
         port.publish_estimate(tag.next(self.stages), self.engine.published())
             .map_err(AgentError::transport("publishing the estimate"))?;
-        port.report_done(tag, Done::STATUS_OK)
+        let error_norm = if tag.ends_tick(self.stages) {
+            self.engine.error_norm()
+        } else {
+            0.0
+        };
+        port.report_done(tag, Done::STATUS_OK, error_norm)
             .map_err(AgentError::transport("reporting to the coordinator"))?;
         Ok(Step::Round(tag))
     }

@@ -10,8 +10,8 @@
 use crate::neighbours::{Missing, NeighbourBuffer, Offered};
 use crate::tag::Tag;
 use crate::transport::{
-    AgentPort, Command, ConfigError, CoordinatorPort, LinkOptions, RoundError, RunConfig,
-    Transport, KEY_LEN,
+    worst_norm, AgentPort, Command, ConfigError, CoordinatorPort, LinkOptions, RoundError,
+    RunConfig, Transport, KEY_LEN,
 };
 use crate::wire::{Done, DoneKind, TickKind, WireTick};
 use dptco_engine::clock::Tick;
@@ -81,13 +81,14 @@ struct Board {
 }
 
 impl Board {
-    fn send_done(&mut self, agent: usize, kind: DoneKind, tag: Tag, status: u32) {
+    fn send_done(&mut self, agent: usize, kind: DoneKind, tag: Tag, status: u32, error_norm: f64) {
         self.done.push_back(Done {
             k: tag.k,
             stage: tag.stage,
             agent: agent as u32,
             status,
             kind: kind as u32,
+            error_norm,
         });
     }
 
@@ -198,10 +199,12 @@ impl Transport for Memory {
 }
 
 impl MemoryCoordinator {
-    /// Takes every pending report and checks that each agent sent one `kind` tagged `tag`.
-    fn collect(&mut self, kind: DoneKind, tag: Tag) -> Result<(), RoundError<MemoryError>> {
+    /// Takes every pending report and checks that each agent sent one `kind` tagged `tag`;
+    /// returns the largest error norm among them.
+    fn collect(&mut self, kind: DoneKind, tag: Tag) -> Result<f64, RoundError<MemoryError>> {
         with_board(&self.board, |b| {
             let mut got = vec![false; b.cfg.n_agents];
+            let mut worst = 0.0;
             while let Some(done) = b.done.pop_front() {
                 let agent = done.agent as usize;
                 if done.status != Done::STATUS_OK {
@@ -212,11 +215,12 @@ impl MemoryCoordinator {
                 }
                 if done.kind() == Some(kind) && done.tag() == tag {
                     got[agent] = true;
+                    worst = worst_norm(worst, done.error_norm);
                 }
             }
             let agents: Vec<usize> = (0..got.len()).filter(|&i| !got[i]).collect();
             if agents.is_empty() {
-                Ok(())
+                Ok(worst)
             } else {
                 Err(RoundError::Timeout { agents })
             }
@@ -228,7 +232,7 @@ impl CoordinatorPort for MemoryCoordinator {
     type Error = MemoryError;
 
     fn wait_all_ready(&mut self, _deadline: Instant) -> Result<(), RoundError<MemoryError>> {
-        self.collect(DoneKind::Ready, Tag::START)
+        self.collect(DoneKind::Ready, Tag::START).map(|_| ())
     }
 
     fn broadcast(&mut self, tick: &Tick, stage: u32) -> Result<(), MemoryError> {
@@ -236,7 +240,7 @@ impl CoordinatorPort for MemoryCoordinator {
         Ok(())
     }
 
-    fn wait_round(&mut self, tag: Tag, _deadline: Instant) -> Result<(), RoundError<MemoryError>> {
+    fn wait_round(&mut self, tag: Tag, _deadline: Instant) -> Result<f64, RoundError<MemoryError>> {
         self.collect(DoneKind::Round, tag)
     }
 
@@ -298,7 +302,7 @@ impl AgentPort for MemoryAgent {
     fn announce_ready(&mut self) -> Result<(), MemoryError> {
         let me = self.agent;
         with_board(&self.board, |b| {
-            b.send_done(me, DoneKind::Ready, Tag::START, Done::STATUS_OK)
+            b.send_done(me, DoneKind::Ready, Tag::START, Done::STATUS_OK, 0.0)
         });
         Ok(())
     }
@@ -348,10 +352,10 @@ impl AgentPort for MemoryAgent {
         })
     }
 
-    fn report_done(&mut self, tag: Tag, status: u32) -> Result<(), MemoryError> {
+    fn report_done(&mut self, tag: Tag, status: u32, error_norm: f64) -> Result<(), MemoryError> {
         let me = self.agent;
         with_board(&self.board, |b| {
-            b.send_done(me, DoneKind::Round, tag, status)
+            b.send_done(me, DoneKind::Round, tag, status, error_norm)
         });
         Ok(())
     }
@@ -411,7 +415,9 @@ mod tests {
         agents[0].read_neighbours(Tag::START, &mut out).unwrap();
         assert_eq!(out, vec![vec![1.0], vec![2.0]]);
         agents[0].publish_estimate(Tag::new(0, 1), &[10.0]).unwrap();
-        agents[0].report_done(Tag::START, Done::STATUS_OK).unwrap();
+        agents[0]
+            .report_done(Tag::START, Done::STATUS_OK, 0.0)
+            .unwrap();
         agents[1].wait_tick(Instant::now()).unwrap();
         agents[1].read_neighbours(Tag::START, &mut out).unwrap();
         assert_eq!(
@@ -434,7 +440,7 @@ mod tests {
         let cfg = ring3();
         let (mut c, mut agents) = open_all(&cfg);
         agents[2]
-            .report_done(Tag::new(4, 1), Done::STATUS_NON_FINITE)
+            .report_done(Tag::new(4, 1), Done::STATUS_NON_FINITE, 0.0)
             .unwrap();
         let err = c.wait_round(Tag::new(4, 1), Instant::now()).unwrap_err();
         assert!(matches!(

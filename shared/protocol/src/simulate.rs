@@ -11,6 +11,7 @@
 use crate::drive::{self, AgentDriver, AgentError, ClockPlan, Masking, SinkError, Step};
 use crate::memory::{Memory, MemoryAgent, MemoryError};
 use crate::transport::{LinkOptions, RunConfig, Transport};
+use dptco_engine::clock::{Schedule, Spacing};
 use dptco_engine::engine::{AgentEngine, EngineError, Row};
 use dptco_formats::output::Failure;
 use dptco_formats::scenario::{PrivateSpec, Scenario, ScenarioError};
@@ -30,6 +31,10 @@ pub struct Simulation {
     pub ticks: usize,
     /// Completed exchange rounds.
     pub rounds: usize,
+    /// Ticks whose step was kept (every tick of a fixed schedule).
+    pub accepted_steps: u64,
+    /// Error-controlled ticks whose step was rejected and redone.
+    pub rejected_steps: u64,
     /// Peak `|u|` per agent at the local integrators' accepted points.
     pub peak_u: Vec<f64>,
     /// Wall time of the rounds, in seconds.
@@ -107,6 +112,37 @@ pub fn run_observed(
     scenario: &Scenario,
     privates: &[PrivateSpec],
     keys: Option<Vec<KeyPair>>,
+    on_row: impl FnMut(usize, &Row),
+    after_tick: impl FnMut(&[&AgentEngine]),
+) -> Result<(Simulation, Vec<AgentEngine>), SimulateError> {
+    let schedule = scenario.schedule();
+    run_scheduled(scenario, privates, &schedule, keys, on_row, after_tick)
+}
+
+/// [`run_observed`] on the given fixed `schedule` instead of the scenario's (the agents run
+/// as with a fixed spacing), for reference runs on a chosen grid.
+pub fn run_on(
+    scenario: &Scenario,
+    privates: &[PrivateSpec],
+    schedule: &Schedule,
+    on_row: impl FnMut(usize, &Row),
+) -> Result<Simulation, SimulateError> {
+    let mut fixed = scenario.clone();
+    let spec = &mut fixed.spec.schedule;
+    spec.spacing = Spacing::UniformS;
+    (spec.rtol, spec.atol, spec.first_step) = (None, None, None);
+    let fixed_schedule = Schedule {
+        adaptive: None,
+        ..schedule.clone()
+    };
+    run_scheduled(&fixed, privates, &fixed_schedule, None, on_row, |_| {}).map(|(sim, _)| sim)
+}
+
+fn run_scheduled(
+    scenario: &Scenario,
+    privates: &[PrivateSpec],
+    schedule: &Schedule,
+    keys: Option<Vec<KeyPair>>,
     mut on_row: impl FnMut(usize, &Row),
     mut after_tick: impl FnMut(&[&AgentEngine]),
 ) -> Result<(Simulation, Vec<AgentEngine>), SimulateError> {
@@ -168,7 +204,7 @@ pub fn run_observed(
     }
 
     let plan = ClockPlan {
-        schedule: &scenario.schedule(),
+        schedule,
         stages,
         connect_timeout: Duration::ZERO,
         stage_timeout: Duration::ZERO,
@@ -227,6 +263,8 @@ pub fn run_observed(
         rows,
         ticks: outcome.ticks,
         rounds: outcome.rounds,
+        accepted_steps: outcome.accepted_steps,
+        rejected_steps: outcome.rejected_steps,
         peak_u: drivers.iter().map(|d| d.engine().peak_u()).collect(),
         wall_seconds: outcome.wall_seconds,
         failure: outcome.failure.map(|f| agent_failure.unwrap_or(f)),

@@ -180,6 +180,16 @@ impl<E> RoundError<E> {
     }
 }
 
+/// The larger of two error norms, NaN if either is (a non-finite estimate must reject the
+/// step): how a coordinator folds the agents' reports, in any order, to the same value.
+pub fn worst_norm(worst: f64, norm: f64) -> f64 {
+    if worst.is_nan() || norm.is_nan() {
+        f64::NAN
+    } else {
+        worst.max(norm)
+    }
+}
+
 /// What the clock asks an agent to do next.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum Command {
@@ -211,8 +221,10 @@ pub trait CoordinatorPort {
     fn broadcast(&mut self, tick: &Tick, stage: u32) -> Result<(), Self::Error>;
 
     /// Returns once every agent reported round `tag`, or fails naming an agent that reported
-    /// an error, died or missed `deadline`.
-    fn wait_round(&mut self, tag: Tag, deadline: Instant) -> Result<(), RoundError<Self::Error>>;
+    /// an error, died or missed `deadline`. Returns the largest error norm the reports carry
+    /// ([`worst_norm`] over [`crate::wire::Done::error_norm`]; 0 outside error-controlled
+    /// ticks).
+    fn wait_round(&mut self, tag: Tag, deadline: Instant) -> Result<f64, RoundError<Self::Error>>;
 
     /// Ends the run normally: every agent's next [`AgentPort::wait_tick`] returns
     /// [`Command::Stop`].
@@ -252,8 +264,10 @@ pub trait AgentPort {
     /// only after every estimate it needs was published.
     fn read_neighbours(&mut self, tag: Tag, out: &mut [Vec<f64>]) -> Result<(), Self::Error>;
 
-    /// Reports round `tag` to the coordinator with `status` ([`crate::wire::Done`]'s codes).
-    fn report_done(&mut self, tag: Tag, status: u32) -> Result<(), Self::Error>;
+    /// Reports round `tag` to the coordinator with `status` ([`crate::wire::Done`]'s codes)
+    /// and `error_norm` (the step's local error estimate at the last stage of an
+    /// error-controlled tick, else 0).
+    fn report_done(&mut self, tag: Tag, status: u32, error_norm: f64) -> Result<(), Self::Error>;
 }
 
 /// A way to connect the processes of a run: creates the coordinator's end and opens the

@@ -219,12 +219,23 @@ impl ZenohAgent {
     }
 
     fn send_done(&self, kind: DoneKind, tag: Tag, status: u32) -> Result<(), ZenohError> {
+        self.send_report(kind, tag, status, 0.0)
+    }
+
+    fn send_report(
+        &self,
+        kind: DoneKind,
+        tag: Tag,
+        status: u32,
+        error_norm: f64,
+    ) -> Result<(), ZenohError> {
         self.done.send(&NetMessage::Done(Done {
             k: tag.k,
             stage: tag.stage,
             agent: self.agent as u32,
             status,
             kind: kind as u32,
+            error_norm,
         }))
     }
 
@@ -524,8 +535,8 @@ impl AgentPort for ZenohAgent {
         Ok(())
     }
 
-    fn report_done(&mut self, tag: Tag, status: u32) -> Result<(), ZenohError> {
-        self.send_done(DoneKind::Round, tag, status)
+    fn report_done(&mut self, tag: Tag, status: u32, error_norm: f64) -> Result<(), ZenohError> {
+        self.send_report(DoneKind::Round, tag, status, error_norm)
     }
 }
 

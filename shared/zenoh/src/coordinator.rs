@@ -8,7 +8,7 @@ use crate::session::{open_session, Feed, Inbox, Incoming, Outlet, Role, SessionS
 use crate::transport::ZenohLink;
 use dptco_engine::clock::Tick;
 use dptco_protocol::tag::Tag;
-use dptco_protocol::transport::{CoordinatorPort, RoundError, RunConfig};
+use dptco_protocol::transport::{worst_norm, CoordinatorPort, RoundError, RunConfig};
 use dptco_protocol::wire::envelope::{open, NetMessage};
 use dptco_protocol::wire::{Done, DoneKind, TickKind, WireTick};
 use std::time::{Duration, Instant};
@@ -174,16 +174,18 @@ impl ZenohCoordinator {
 
     /// Waits for a `kind` report tagged `tag` from every agent; `repeat`, if given, is sent
     /// again every [`REPEAT`] while waiting. Fails naming the first agent whose report is
-    /// missing and whose token went away, or the agents missing at `deadline`.
+    /// missing and whose token went away, or the agents missing at `deadline`. Returns the
+    /// largest error norm of the reports.
     fn collect(
         &mut self,
         kind: DoneKind,
         tag: Tag,
         deadline: Instant,
         repeat: Option<WireTick>,
-    ) -> Result<(), WaitError> {
+    ) -> Result<f64, WaitError> {
         let n = self.cfg.n_agents;
         let mut got = vec![false; n];
+        let mut worst = 0.0;
         let mut remaining = n;
         let mut next_repeat = Instant::now() + REPEAT;
         while remaining > 0 {
@@ -209,6 +211,7 @@ impl ZenohCoordinator {
                 if done.kind() == Some(kind) && done.tag() == tag && !got[agent] {
                     got[agent] = true;
                     remaining -= 1;
+                    worst = worst_norm(worst, done.error_norm);
                 } else {
                     tracing::trace!(
                         agent,
@@ -220,7 +223,7 @@ impl ZenohCoordinator {
                 }
             }
         }
-        Ok(())
+        Ok(worst)
     }
 
     /// After `Stop` or `Abort`: waits, at most `limit`, until every agent that joined has
@@ -253,13 +256,14 @@ impl CoordinatorPort for ZenohCoordinator {
         let connected = WireTick::control(TickKind::Connected, 0);
         self.send(connected).map_err(RoundError::Transport)?;
         self.collect(DoneKind::Ready, Tag::START, deadline, Some(connected))
+            .map(|_| ())
     }
 
     fn broadcast(&mut self, tick: &Tick, stage: u32) -> Result<(), ZenohError> {
         self.send(WireTick::round(tick, stage))
     }
 
-    fn wait_round(&mut self, tag: Tag, deadline: Instant) -> Result<(), WaitError> {
+    fn wait_round(&mut self, tag: Tag, deadline: Instant) -> Result<f64, WaitError> {
         self.collect(DoneKind::Round, tag, deadline, None)
     }
 

@@ -261,6 +261,7 @@ fn sample_record(service: &ServiceInfo, s: &ObservedSample) -> Value {
             "stage": d.stage,
             "agent": d.agent,
             "status": d.status,
+            "error_norm": float(d.error_norm),
         }),
         WireMessage::Estimate { header, varpi } => json!({
             "type": "estimate",

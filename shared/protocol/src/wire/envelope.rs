@@ -23,7 +23,7 @@ use thiserror::Error;
 pub const MAGIC: [u8; 4] = *b"DPTC";
 
 /// Version of the envelope and of [`NetMessage`]'s encoding. Bump it on any change to either.
-pub const WIRE_VERSION: u16 = 1;
+pub const WIRE_VERSION: u16 = 2;
 
 /// Length of the authentication tag at the end of an envelope.
 pub const TAG_LEN: usize = 32;
@@ -210,6 +210,7 @@ mod tests {
                 agent: 5,
                 status: Done::STATUS_OK,
                 kind: DoneKind::Ready as u32,
+                error_norm: 0.1 + 0.7,
             }),
             NetMessage::Estimate {
                 header: EstimateHeader {

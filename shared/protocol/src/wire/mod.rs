@@ -13,7 +13,8 @@
 //! Every type is `#[repr(C)]`, has no padding bytes (checked at compile time) and carries a
 //! stable `type_name`, so that independently built binaries agree on the layout. Apart from the
 //! `varpi` slice and the public key, the fields hold only round bookkeeping: tick timing, round
-//! tags, agent indices, message kinds and status codes. No type has room for objective data
+//! tags, agent indices, message kinds and status codes, and, with error-controlled ticks, one
+//! error norm per agent and tick ([`Done::error_norm`]). No type has room for objective data
 //! (cost parameters, gradients, local constraints); keep it that way, it is a privacy
 //! requirement.
 //!
@@ -195,11 +196,9 @@ impl DoneKind {
 }
 
 /// Message from an agent to the coordinator: a round finished, or a start-up step.
-#[derive(
-    Debug, Clone, Copy, PartialEq, Eq, Hash, Default, ZeroCopySend, Serialize, Deserialize,
-)]
+#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend, Serialize, Deserialize)]
 #[repr(C)]
-#[type_name("dptco.wire.Done.v1")]
+#[type_name("dptco.wire.Done.v2")]
 pub struct Done {
     /// Iteration index of the finished round (0 for start-up messages).
     pub k: u64,
@@ -211,6 +210,11 @@ pub struct Done {
     pub status: u32,
     /// Raw [`DoneKind`] value.
     pub kind: u32,
+    /// Error-controlled ticks, at the last stage of a tick: the agent's local error estimate
+    /// of the step in its weighted max norm (at most 1: within tolerance), from which the
+    /// coordinator accepts or rejects the step. 0 otherwise. A scalar function of the change
+    /// of the agent's state over the step (see PRIVACY.md).
+    pub error_norm: f64,
 }
 
 impl Done {
@@ -275,7 +279,7 @@ pub struct PublicKey {
 const _: () = assert!(core::mem::size_of::<WireTick>() == 2 * 4 + 8 + 5 * 8);
 const _: () = assert!(core::mem::size_of::<PublicKey>() == 4 + 32);
 const _: () = assert!(core::mem::size_of::<EstimateHeader>() == 8 + 2 * 4);
-const _: () = assert!(core::mem::size_of::<Done>() == 8 + 4 * 4);
+const _: () = assert!(core::mem::size_of::<Done>() == 8 + 4 * 4 + 8);
 
 #[cfg(test)]
 mod tests {
@@ -363,7 +367,7 @@ mod tests {
                 <EstimateHeader as ZeroCopySend>::type_name(),
                 "dptco.wire.EstimateHeader.v1"
             );
-            assert_eq!(<Done as ZeroCopySend>::type_name(), "dptco.wire.Done.v1");
+            assert_eq!(<Done as ZeroCopySend>::type_name(), "dptco.wire.Done.v2");
             assert_eq!(
                 <PublicKey as ZeroCopySend>::type_name(),
                 "dptco.wire.PublicKey.v1"
