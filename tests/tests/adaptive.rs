@@ -212,12 +212,14 @@ fn forced_rejections(name: &str, label: &str) -> PathBuf {
     dir
 }
 
-fn simulate_equals_launch(name: &str, label: &str, extra: &[&str]) {
+/// `extra` for both runs, `transport` for the launch only.
+fn simulate_equals_launch(name: &str, label: &str, extra: &[&str], transport: &[&str]) {
     let dir = forced_rejections(name, label);
     let sim = scratch(&format!("{label}-sim"));
     let procs = scratch(&format!("{label}-procs"));
     simulate(&dir, &sim, extra);
-    let o = launch(&dir, &procs, &run_id(label), extra);
+    let flags: Vec<&str> = extra.iter().chain(transport).copied().collect();
+    let o = launch(&dir, &procs, &run_id(label), &flags);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     assert_bit_identical(&sim, &procs);
     let (a, b) = (summary(&sim), summary(&procs));
@@ -238,12 +240,12 @@ fn simulate_equals_launch(name: &str, label: &str, extra: &[&str]) {
 
 #[test]
 fn an_adaptive_quadratic_over_iceoryx2_is_bit_identical_with_rejections() {
-    simulate_equals_launch("quadratic-ring6", "adaptive-eq-quad", &[]);
+    simulate_equals_launch("quadratic-ring6", "adaptive-eq-quad", &[], &[]);
 }
 
 #[test]
 fn an_adaptive_paper_example1_over_iceoryx2_is_bit_identical_with_rejections() {
-    simulate_equals_launch("paper-example1", "adaptive-eq-ex1", &["--eps", "1e-3"]);
+    simulate_equals_launch("paper-example1", "adaptive-eq-ex1", &["--eps", "1e-3"], &[]);
 }
 
 #[test]
@@ -251,7 +253,8 @@ fn an_adaptive_paper_example1_over_zenoh_is_bit_identical_with_rejections() {
     simulate_equals_launch(
         "paper-example1",
         "adaptive-eq-ex1-zenoh",
-        &["--eps", "1e-2", "--transport", "zenoh"],
+        &["--eps", "1e-2"],
+        &["--transport", "zenoh"],
     );
 }
 
