@@ -314,10 +314,11 @@ impl Scheme {
     }
 }
 
-/// The dense-output weights of a pair whose last stage is the slope at the step's end:
-/// `y(theta) = y0 + theta D + theta (1 - theta) (h k_0 - D) + theta^2 (1 - theta) (2 D - h k_0
-/// - h k_last) [+ theta^2 (1 - theta)^2 h sum d_l k_l]`, `D = h sum b_l k_l` (Hairer, Norsett
-/// and Wanner's form of the cubic Hermite interpolant and of Dormand-Prince's extension).
+/// The dense-output weights of a pair whose last stage is the slope at the step's end, in
+/// Hairer, Norsett and Wanner's form of the cubic Hermite interpolant and of Dormand-Prince's
+/// extension: with `D = h sum b_l k_l`, `y(theta) = y0 + theta D + theta (1 - theta) (h k_0 -
+/// D) + theta^2 (1 - theta) (2 D - h k_0 - h k_last)`, plus `theta^2 (1 - theta)^2 h sum d_l
+/// k_l` for Dormand-Prince.
 fn hermite_weights(
     t: f64,
     b: &[f64],

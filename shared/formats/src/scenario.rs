@@ -576,7 +576,7 @@ fn validate_step_tolerance(file: &Path, s: &PublicSpec) -> Result<(), ScenarioEr
         return Ok(());
     }
     if let Some(rtol) = sch.rtol {
-        if !(rtol >= MIN_STEP_RTOL && rtol < 1.0) {
+        if !(MIN_STEP_RTOL..1.0).contains(&rtol) {
             return Err(invalid(
                 file,
                 "schedule.rtol",

@@ -17,6 +17,12 @@
 //! than `(t_k - t0) / speed` wall seconds after the start-up barrier (it sleeps until then)
 //! and logs when each tick was released and completed ([`ClockOutcome::timings`]); with
 //! [`LatePolicy::Deadline`] the first tick that completes after its deadline stops the run.
+//!
+//! With error-controlled ticks (an adaptive [`Schedule`]) each agent reports its local error
+//! norm with the last stage's [`Done`]; the coordinator hands the largest to
+//! [`AdaptiveTicks`], which accepts or rejects the step and makes the next tick (a redo starts
+//! where the rejected attempt started). The engine saves and restores its own state and
+//! gives a step's row once the next tick (or the stop) shows that it was accepted.
 
 use crate::tag::Tag;
 use crate::transport::{AgentPort, Command, CoordinatorPort, RoundError, KEY_LEN};
