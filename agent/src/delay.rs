@@ -1,5 +1,6 @@
 //! A test-only slowdown (`agent --test-stage-delay-us`): an [`AgentPort`] that sleeps before
-//! each done report, so that every stage of this agent takes at least that long. It lets the
+//! publishing each stage's estimate, so that every stage of this agent takes at least that
+//! long, under either round protocol. It lets the
 //! tests make a paced run late on purpose; it changes no value.
 
 use dptco_protocol::tag::Tag;
@@ -10,7 +11,7 @@ use std::time::{Duration, Instant};
 pub struct Delayed<P> {
     /// The real port.
     pub port: P,
-    /// The sleep before each report.
+    /// The sleep before each stage's estimate.
     pub delay: Duration,
 }
 
@@ -26,6 +27,9 @@ impl<P: AgentPort> AgentPort for Delayed<P> {
     }
 
     fn publish_estimate(&mut self, tag: Tag, varpi: &[f64]) -> Result<(), Self::Error> {
+        if tag != Tag::START && !self.delay.is_zero() {
+            std::thread::sleep(self.delay);
+        }
         self.port.publish_estimate(tag, varpi)
     }
 
@@ -41,10 +45,20 @@ impl<P: AgentPort> AgentPort for Delayed<P> {
         self.port.read_neighbours(tag, out)
     }
 
+    fn wait_neighbours(
+        &mut self,
+        tag: Tag,
+        out: &mut [Vec<f64>],
+        deadline: Instant,
+    ) -> Result<bool, Self::Error> {
+        self.port.wait_neighbours(tag, out, deadline)
+    }
+
+    fn report_waiting(&mut self, tag: Tag) -> Result<(), Self::Error> {
+        self.port.report_waiting(tag)
+    }
+
     fn report_done(&mut self, tag: Tag, status: u32) -> Result<(), Self::Error> {
-        if !self.delay.is_zero() {
-            std::thread::sleep(self.delay);
-        }
         self.port.report_done(tag, status)
     }
 }

@@ -4,6 +4,7 @@ use clap::{Args, Parser, Subcommand};
 use dptco_cli::transport::TransportArgs;
 use dptco_cli::{LogFormat, ScenarioArgs};
 use dptco_formats::pace::Pace;
+use dptco_formats::rounds::Protocol;
 use dptco_formats::scenario::ScenarioError;
 use dptco_iox::placement::{Placement, Scheduling};
 use dptco_privacy::attack::{StandIn, View};
@@ -92,6 +93,12 @@ pub struct RunArgs {
     /// summary.json (`pace`) and `clock.csv`; `[runtime] on_late` decides what a late tick does.
     #[arg(long, default_value = "asfast", value_name = "PACE")]
     pub pace: Pace,
+    /// The round protocol: `per-tick` (one coordinator round per tick; the agents chain a
+    /// tick's stages among themselves) or `per-stage` (one coordinator round per Runge-Kutta
+    /// stage). Overrides `[runtime] protocol`; default `per-tick` (BENCHMARKS.md). Both give
+    /// bit-identical results.
+    #[arg(long, value_name = "PROTOCOL")]
+    pub protocol: Option<Protocol>,
 }
 
 /// `coordinator launch`.
@@ -145,6 +152,12 @@ pub struct LaunchArgs {
     /// summary.json (`pace`) and `clock.csv`; `[runtime] on_late` decides what a late tick does.
     #[arg(long, default_value = "asfast", value_name = "PACE")]
     pub pace: Pace,
+    /// The round protocol: `per-tick` (one coordinator round per tick; the agents chain a
+    /// tick's stages among themselves) or `per-stage` (one coordinator round per Runge-Kutta
+    /// stage). Overrides `[runtime] protocol`; default `per-tick` (BENCHMARKS.md). Both give
+    /// bit-identical results.
+    #[arg(long, value_name = "PROTOCOL")]
+    pub protocol: Option<Protocol>,
     /// Tests only: every agent sleeps this many microseconds in each stage, to slow a run
     /// on purpose.
     #[arg(long, hide = true, default_value_t = 0)]

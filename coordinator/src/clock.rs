@@ -2,7 +2,7 @@
 //!
 //! It reads the public scenario only (never a private file), creates every service of the run
 //! (iceoryx2) or opens the hub session (zenoh) before the agents connect, runs the protocol's
-//! clock loop (`dptco_protocol::drive::run_clock`) over that transport and writes `summary.json` with the run's public facts (`mode: "processes"`, and `pace` for a run
+//! clock loop (`dptco_protocol::drive::run_clock`) over that transport and writes `summary.json` with the run's public facts (`mode: "processes"`, its `protocol`, and `pace` for a run
 //! paced in real time) and `clock.csv`, its log of when each tick was due, released and completed.
 //! The launcher completes that summary after the run.
 
@@ -54,11 +54,14 @@ pub fn run(args: &RunArgs) -> Result<()> {
         }
     };
 
+    let protocol = args.protocol.or(spec.runtime.protocol).unwrap_or_default();
+    tracing::info!(%protocol, "round protocol");
     let plan = ClockPlan {
         schedule: &schedule,
         stages,
         connect_timeout: Duration::from_millis(spec.runtime.connect_timeout_ms),
         stage_timeout: Duration::from_millis(spec.runtime.stage_timeout_ms),
+        protocol,
         agent_ids: topo.agents(),
         pace: args.pace,
         on_late: spec.runtime.on_late,
@@ -131,6 +134,7 @@ pub fn run(args: &RunArgs) -> Result<()> {
         }
         .to_owned(),
     );
+    record.protocol = Some(protocol.name().to_owned());
     output::write_summary(&args.out, &record)?;
     match outcome.failure {
         Some(f) => anyhow::bail!(

@@ -484,6 +484,10 @@ async fn supervise(
         Some(n) => vec!["--listen".into(), n.listen.clone().into()],
         None => vec![],
     }));
+    // The coordinator decides the protocol; the agents follow the ticks it sends.
+    if let Some(protocol) = args.protocol {
+        coordinator_args.extend(["--protocol".into(), protocol.to_string().into()]);
+    }
     // Agents start once the coordinator has created every service of the run.
     children
         .spawn_announced(

@@ -352,6 +352,9 @@ fn check_the_wire(masked: bool) {
         &run,
         "--out",
         out_s,
+        // The wire of one coordinator round per stage, checked round by round below.
+        "--protocol",
+        "per-stage",
     ];
     coordinator_args.extend_from_slice(mode);
     procs.0.push(Proc::start(
@@ -449,8 +452,8 @@ fn check_the_wire(masked: bool) {
     assert_eq!(rec.end["reason"], "stop", "{}", rec.end);
     assert_eq!(u64_of(&rec.end["samples"]), rec.samples.len() as u64);
 
-    // Exactly the clock, the done signals and one estimate service per agent (and, masked,
-    // one key service per agent).
+    // Exactly the clock, the done signals, one estimate service and one wake-up event
+    // service per agent (and, masked, one key service per agent).
     let clock = format!("dptco/{run}/clock");
     let done = format!("dptco/{run}/done");
     let varpi: Vec<String> = (0..n).map(|j| format!("dptco/{run}/varpi/{j}")).collect();
@@ -465,6 +468,9 @@ fn check_the_wire(masked: bool) {
     }
     for name in varpi.iter().chain(&key) {
         expected.insert((name.clone(), ps.to_owned()));
+    }
+    for j in 0..n {
+        expected.insert((format!("dptco/{run}/wake/{j}"), ev.to_owned()));
     }
     let listed: BTreeSet<(String, String)> = rec
         .services

@@ -223,7 +223,7 @@ fn agent_stopped_with_sigstop_hits_the_stage_deadline_and_nothing_remains() {
         "the error must name agent 4: {stderr}"
     );
     assert!(
-        stderr.contains("[agent 4] agent 4: error: waiting for the clock"),
+        stderr.contains("[agent 4] agent 4: error: waiting for the"),
         "agent 4 must exit by itself once continued: {stderr}"
     );
     let s = summary(&out);

@@ -3,7 +3,7 @@
 //! Topology files and graph mathematics ([`topology`]), the public scenario and the private
 //! agent files ([`scenario`], [`privacy_spec`]), the data files of the data objectives
 //! ([`data_file`], [`data_spec`]), trajectories and summaries ([`output`], written
-//! through [`append_file`]), the output directory's lock and results ([`outdir`]), recordings of wire samples ([`recording`]), the real-time pace and the coordinator's tick log ([`pace`]), scaffolded scenarios
+//! through [`append_file`]), the output directory's lock and results ([`outdir`]), recordings of wire samples ([`recording`]), the real-time pace and the coordinator's tick log ([`pace`]), the round protocol's choice ([`rounds`]), scaffolded scenarios
 //! ([`scaffold`]), the paper's design conditions evaluated for a scenario ([`conditions`]),
 //! the stability of the generator's step ([`stability`]) and the accuracy planner ([`plan`]). Errors name the file and the
 //! field. Built on `dptco-engine`; knows nothing of transports.
@@ -18,6 +18,7 @@ pub mod pace;
 pub mod plan;
 pub mod privacy_spec;
 pub mod recording;
+pub mod rounds;
 pub mod scaffold;
 pub mod scenario;
 pub mod stability;

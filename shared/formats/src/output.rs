@@ -456,6 +456,10 @@ pub struct RunRecord {
     /// The transport between the processes (`"iceoryx2"` or `"zenoh"`; absent in-process).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub transport: Option<String>,
+    /// The round protocol of a multi-process run (`"per-tick"` or `"per-stage"`; absent
+    /// in-process, where the simulator drives stage by stage).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub protocol: Option<String>,
     /// Ids of the agents whose private files were not where the summary was made: the
     /// centralised fields (`z_star`, errors) are then left out.
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
@@ -513,6 +517,7 @@ impl RunRecord {
             topology_file: Some(absolute(&scenario.topology_file)),
             scenario_spec: Some(scenario.spec.clone()),
             transport: None,
+            protocol: None,
             private_files_missing: Vec::new(),
             pace: None,
             end_policy: scenario.spec.end.policy.name().to_string(),

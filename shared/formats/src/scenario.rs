@@ -290,6 +290,10 @@ pub struct RuntimeSpec {
     /// deadline does (`report`, the default: carry on late and report it; `deadline`: stop).
     #[serde(default)]
     pub on_late: crate::pace::LatePolicy,
+    /// The round protocol (`per-tick` or `per-stage`); the coordinator's `--protocol` flag
+    /// overrides it. Absent: the default, [`crate::rounds::Protocol::default`].
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub protocol: Option<crate::rounds::Protocol>,
 }
 
 fn default_lease_ms() -> u64 {
@@ -311,6 +315,7 @@ impl Default for RuntimeSpec {
             stage_timeout_ms: default_stage_ms(),
             zenoh_lease_ms: default_lease_ms(),
             on_late: crate::pace::LatePolicy::default(),
+            protocol: None,
         }
     }
 }

@@ -1,24 +1,35 @@
 //! [`AgentLink`], one agent's end of a run: its estimate (and key) publisher, a subscriber
 //! to each neighbour's estimates (and key), the clock subscriber and the done publisher, with
-//! the start-up handshake and the checks on the coordinator's node while it waits.
+//! the start-up handshake and the checks on the coordinator's node while it waits. Under the
+//! per-tick protocol it also waits for its neighbours' estimates: on its own wake-up listener
+//! (which the agents it reads notify after publishing) and the clock's listener together, so
+//! that an abort ends the wait, checking its neighbours' processes as well.
 
 use crate::error::{receive_error, send_error, IpcError};
 use crate::names::{agent_node_name, iceoryx_config, Svc, COORDINATOR_NODE_NAME, LIVENESS_PERIOD};
 use crate::ports::{Reader, Writer};
+use crate::services::WakeService;
 use crate::services::{
     create_node, Access, EstimateSubscriber, HeldServices, RunServices, ESTIMATE_BUFFER,
 };
-use crate::wait::{liveness_and_pids, process_exists, Liveness};
+use crate::wait::{liveness_and_pids, process_exists, wait_on_any, Liveness};
 use dptco_protocol::neighbours::{Missing, NeighbourBuffer, Offered};
 use dptco_protocol::tag::Tag;
 use dptco_protocol::transport::{AgentPort, Command, LinkOptions, RunConfig, KEY_LEN};
 use dptco_protocol::wire::{Done, DoneKind, EstimateHeader, PublicKey, TickKind, WireTick};
 use iceoryx2::config::Config;
+use iceoryx2::port::listener::Listener;
+use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
 use std::fmt::Debug;
-use std::time::Instant;
+use std::time::{Duration, Instant};
+
+/// How long an agent that found a neighbour dead keeps waiting for the coordinator's abort
+/// before it fails by itself: the coordinator, which checks every agent each
+/// [`LIVENESS_PERIOD`], should be the one to name the dead agent.
+const NEIGHBOUR_GRACE: Duration = Duration::from_secs(1);
 
 /// Subscription to one neighbour's estimates: the samples are checked here, matched to
 /// rounds by the [`NeighbourBuffer`].
@@ -90,6 +101,19 @@ pub struct AgentLink {
     done: Writer<Done>,
     key_publisher: Option<(String, Publisher<Svc, PublicKey, ()>)>,
     key_ports: Vec<KeyPort>,
+    /// This agent's wake-up listener and its service's name.
+    wake: (String, Listener<Svc>),
+    /// A notifier on the wake-up service of each agent that reads this one.
+    reader_wakes: Vec<(String, Notifier<Svc>)>,
+    /// Whether estimates wake their readers: set by the first per-tick command.
+    notify_readers: bool,
+    /// A tick that arrived while the agent waited for its neighbours.
+    pending_tick: Option<WireTick>,
+    /// Node names and, once listed alive, process ids of the neighbours.
+    neighbour_names: Vec<String>,
+    neighbour_pids: Vec<Option<i32>>,
+    /// A neighbour found dead: its index, its state and when.
+    dead_neighbour: Option<(usize, &'static str, Instant)>,
     _services: HeldServices,
     _node: Node<Svc>,
 }
@@ -150,6 +174,20 @@ impl AgentLink {
             }
         }
 
+        // Its own wake-up service first, then those of the agents that read it.
+        let readers: Vec<usize> = (0..cfg.n_agents)
+            .filter(|&r| cfg.neighbours[r].contains(&agent))
+            .collect();
+        let wakes: Vec<WakeService> = std::iter::once(&agent)
+            .chain(&readers)
+            .map(|&i| services.wake(i))
+            .collect::<Result<_, _>>()?;
+        let wake = (wakes[0].name.clone(), wakes[0].listener()?);
+        let reader_wakes = wakes[1..]
+            .iter()
+            .map(|w| Ok((w.name.clone(), w.notifier()?)))
+            .collect::<Result<Vec<_>, IpcError>>()?;
+
         let estimate_publisher = estimates[0].estimate_publisher(cfg.dim)?;
         let mut neighbours = Vec::with_capacity(read.len());
         for (&j, service) in read.iter().zip(&estimates[1..]) {
@@ -173,7 +211,14 @@ impl AgentLink {
             key_publisher,
             key_ports,
             estimate_name: estimates[0].name.clone(),
-            _services: HeldServices::new(clock, done, estimates, key_services),
+            wake,
+            reader_wakes,
+            notify_readers: false,
+            pending_tick: None,
+            neighbour_names: read.iter().map(|&j| agent_node_name(j)).collect(),
+            neighbour_pids: vec![None; read.len()],
+            dead_neighbour: None,
+            _services: HeldServices::new(clock, done, estimates, key_services, wakes),
             _node: node,
         };
         link.send_done(DoneKind::Hello, Tag::START, Done::STATUS_OK)?;
@@ -219,6 +264,9 @@ impl AgentLink {
 
     /// Blocks until a tick arrives, checking the coordinator's node on every periodic wake.
     fn next_tick(&mut self, deadline: Instant, what: &str) -> Result<WireTick, IpcError> {
+        if let Some(tick) = self.pending_tick.take() {
+            return Ok(tick);
+        }
         let mut next_check = Instant::now() + LIVENESS_PERIOD;
         let mut check_now = false;
         loop {
@@ -264,6 +312,80 @@ impl AgentLink {
             run: self.cfg.run_id.clone(),
             state,
         })
+    }
+}
+
+impl AgentLink {
+    /// Takes the clock's pending ticks during a neighbour wait: an abort ends the wait, any
+    /// other tick is kept for the next [`AgentPort::wait_tick`].
+    fn check_clock(&mut self) -> Result<(), IpcError> {
+        while self.pending_tick.is_none() {
+            let Some(sample) = self.clock.receive()? else {
+                return Ok(());
+            };
+            let tick = *sample.payload();
+            if tick.kind() == Some(TickKind::Abort) {
+                return Err(IpcError::Aborted {
+                    run: self.cfg.run_id.clone(),
+                    k: tick.k,
+                });
+            }
+            self.pending_tick = Some(tick);
+        }
+        Ok(())
+    }
+
+    /// Moves every neighbour's estimate tagged `tag` that is in into `out`; returns whether
+    /// all are.
+    fn take_neighbours(&mut self, tag: Tag, out: &mut [Vec<f64>]) -> Result<bool, IpcError> {
+        let dim = self.cfg.dim;
+        let mut all = true;
+        for (port, slot) in self.neighbours.iter_mut().zip(out) {
+            // A neighbour's estimate already copied out is answered at once.
+            all &= port.take(tag, dim, slot)?;
+        }
+        Ok(all)
+    }
+
+    /// Checks that the neighbours live, as [`Self::check_coordinator`] checks the
+    /// coordinator: a signal-0 probe of each known process, a node listing only when one is
+    /// gone or not known yet. A dead neighbour is remembered; the wait then goes on for
+    /// [`NEIGHBOUR_GRACE`], for the coordinator's abort.
+    fn check_neighbours(&mut self) -> Result<(), IpcError> {
+        if self.dead_neighbour.is_some() {
+            return Ok(());
+        }
+        let all_alive = self
+            .neighbour_pids
+            .iter()
+            .all(|pid| pid.is_some_and(process_exists));
+        if all_alive {
+            return Ok(());
+        }
+        let (states, pids) =
+            liveness_and_pids(&self.config, &self.cfg.run_id, &self.neighbour_names)?;
+        self.neighbour_pids = pids;
+        let dead = states
+            .iter()
+            .enumerate()
+            .find_map(|(p, state)| match state {
+                Liveness::Alive => None,
+                Liveness::Dead => Some((p, "dead")),
+                // Every neighbour said hello before the first tick: a node gone is a dead one
+                // that another process already removed.
+                Liveness::Absent => Some((p, "gone")),
+            });
+        if let Some((p, state)) = dead {
+            let agent = self.cfg.neighbours[self.agent][p];
+            tracing::warn!(
+                agent = self.agent,
+                neighbour = agent,
+                state,
+                "a neighbour is {state}; waiting for the coordinator's abort"
+            );
+            self.dead_neighbour = Some((agent, state, Instant::now()));
+        }
+        Ok(())
     }
 }
 
@@ -357,6 +479,11 @@ impl AgentPort for AgentLink {
             .write_from_slice(varpi)
             .send()
             .map_err(|e| send_error(svc, e))?;
+        if self.notify_readers {
+            for (name, notifier) in &self.reader_wakes {
+                notifier.notify().map_err(|e| send_error(name, e))?;
+            }
+        }
         Ok(())
     }
 
@@ -366,7 +493,8 @@ impl AgentPort for AgentLink {
         self.send_done(DoneKind::Ready, Tag::START, Done::STATUS_OK)
     }
 
-    /// Blocks until the next tick arrives: a [`TickKind::Run`] tick is a
+    /// Blocks until the next tick arrives: a [`TickKind::RunTick`] tick is a [`Command::Tick`]
+    /// (and from then on each estimate wakes its readers), a [`TickKind::Run`] tick is a
     /// [`Command::Round`], a [`TickKind::Stop`] tick a [`Command::Stop`]. Fails with
     /// [`IpcError::Aborted`] on an abort tick, [`IpcError::CoordinatorDead`] if the coordinator
     /// process died, [`IpcError::Timeout`] at `deadline`.
@@ -377,6 +505,10 @@ impl AgentPort for AgentLink {
                 tick: tick.tick(),
                 stage: tick.stage,
             }),
+            Some(TickKind::RunTick) => {
+                self.notify_readers = true;
+                Ok(Command::Tick { tick: tick.tick() })
+            }
             Some(TickKind::Stop) => Ok(Command::Stop { k: tick.k }),
             Some(TickKind::Abort) => Err(IpcError::Aborted {
                 run: self.cfg.run_id.clone(),
@@ -409,6 +541,69 @@ impl AgentPort for AgentLink {
             }
         }
         Ok(())
+    }
+
+    /// Blocks until every neighbour's estimate tagged `tag` is in or `deadline` passes: on
+    /// this agent's wake-up listener and the clock's together (an abort ends the wait with
+    /// [`IpcError::Aborted`]), checking the coordinator and the neighbours every
+    /// [`LIVENESS_PERIOD`]. A neighbour found dead ends the wait with
+    /// [`IpcError::NeighbourDead`] if no abort comes within [`NEIGHBOUR_GRACE`].
+    fn wait_neighbours(
+        &mut self,
+        tag: Tag,
+        out: &mut [Vec<f64>],
+        deadline: Instant,
+    ) -> Result<bool, IpcError> {
+        if out.len() != self.neighbours.len() {
+            return Err(IpcError::InvalidArgument(format!(
+                "agent {} has {} neighbours but {} output vectors were given",
+                self.agent,
+                self.neighbours.len(),
+                out.len()
+            )));
+        }
+        let mut next_check = Instant::now() + LIVENESS_PERIOD;
+        let mut check_now = false;
+        loop {
+            self.check_clock()?;
+            if self.take_neighbours(tag, out)? {
+                return Ok(true);
+            }
+            let now = Instant::now();
+            if check_now || now >= next_check {
+                self.check_coordinator()?;
+                self.check_neighbours()?;
+                next_check = now + LIVENESS_PERIOD;
+            }
+            let mut until = deadline;
+            if let Some((agent, state, since)) = self.dead_neighbour {
+                if now >= since + NEIGHBOUR_GRACE {
+                    return Err(IpcError::NeighbourDead {
+                        run: self.cfg.run_id.clone(),
+                        agent,
+                        state,
+                    });
+                }
+                until = until.min(since + NEIGHBOUR_GRACE);
+            }
+            if now >= deadline {
+                return Ok(false);
+            }
+            let timeout = until.min(next_check).saturating_duration_since(now);
+            let (wake_name, wake) = &self.wake;
+            check_now = wait_on_any(
+                &[
+                    (wake, wake_name),
+                    (self.clock.listener(), self.clock.name()),
+                ],
+                timeout,
+            )?;
+        }
+    }
+
+    /// Tells the coordinator that this agent waits for a neighbour's estimate tagged `tag`.
+    fn report_waiting(&mut self, tag: Tag) -> Result<(), IpcError> {
+        self.send_done(DoneKind::Waiting, tag, Done::STATUS_OK)
     }
 
     /// Reports round `tag` to the coordinator with `status` ([`Done::STATUS_OK`] or an error
@@ -466,7 +661,8 @@ mod tests {
         assert_eq!(port.buffer.latest(), Some(t(2)));
         assert!(port.take(t(2), 2, &mut out).unwrap());
         assert_eq!(out, vec![2.0, 3.0]);
-        assert!(!port.take(t(2), 2, &mut out).unwrap());
+        // Asked again, the tag delivered is answered from the caller's copy.
+        assert!(port.take(t(2), 2, &mut out).unwrap());
         publish(3, 0, 2);
         assert!(matches!(
             port.take(t(3), 2, &mut out),

@@ -10,7 +10,9 @@ use crate::services::{create_node, Access, HeldServices, RunServices};
 use crate::wait::{liveness_of, Liveness};
 use dptco_engine::clock::Tick;
 use dptco_protocol::tag::Tag;
-use dptco_protocol::transport::{CoordinatorPort, LinkOptions, RoundError, RunConfig};
+use dptco_protocol::transport::{
+    deadline_missed, CoordinatorPort, LinkOptions, RoundError, RunConfig,
+};
 use dptco_protocol::wire::{Done, DoneKind, TickKind, WireTick};
 use iceoryx2::config::Config;
 use iceoryx2::prelude::*;
@@ -63,6 +65,9 @@ impl CoordinatorLink {
             .filter(|_| options.key_exchange)
             .map(|j| services.key(j))
             .collect::<Result<Vec<_>, _>>()?;
+        let wakes = (0..n)
+            .map(|i| services.wake(i))
+            .collect::<Result<Vec<_>, _>>()?;
 
         Ok(Self {
             cfg: cfg.clone(),
@@ -73,7 +78,7 @@ impl CoordinatorLink {
             origins: vec![None; n],
             last_k: 0,
             stopped: false,
-            _services: HeldServices::new(clock, done, estimates, keys),
+            _services: HeldServices::new(clock, done, estimates, keys, wakes),
             _node: node,
         })
     }
@@ -98,11 +103,12 @@ impl CoordinatorLink {
     fn collect(&mut self, kind: DoneKind, tag: Tag, deadline: Instant) -> Result<(), WaitError> {
         let n = self.cfg.n_agents;
         let mut got = vec![false; n];
+        let mut waiting = vec![false; n];
         let mut remaining = n;
         let mut next_check = Instant::now() + LIVENESS_PERIOD;
         let mut check_now = false;
         loop {
-            remaining -= self.drain_done(kind, tag, &mut got)?;
+            remaining -= self.drain_done(kind, tag, &mut got, &mut waiting)?;
             if remaining == 0 {
                 return Ok(());
             }
@@ -113,24 +119,25 @@ impl CoordinatorLink {
             }
             if now >= deadline {
                 // Reports that arrived during the last check still count.
-                remaining -= self.drain_done(kind, tag, &mut got)?;
+                remaining -= self.drain_done(kind, tag, &mut got, &mut waiting)?;
                 if remaining == 0 {
                     return Ok(());
                 }
-                let agents = (0..n).filter(|&i| !got[i]).collect();
-                return Err(RoundError::Timeout { agents });
+                return Err(deadline_missed((0..n).filter(|&i| !got[i]), &waiting));
             }
             let timeout = deadline.min(next_check).saturating_duration_since(now);
             check_now = self.done.wait(timeout).map_err(RoundError::Transport)?;
         }
     }
 
-    /// Takes every pending report; returns how many agents newly matched.
+    /// Takes every pending report; returns how many agents newly matched. Marks in `waiting`
+    /// the agents that said they wait for a neighbour during tick `tag.k`.
     fn drain_done(
         &mut self,
         kind: DoneKind,
         tag: Tag,
         got: &mut [bool],
+        waiting: &mut [bool],
     ) -> Result<usize, WaitError> {
         let mut newly = 0;
         loop {
@@ -175,6 +182,8 @@ impl CoordinatorLink {
             if done_kind == kind && done.tag() == tag && !got[agent] {
                 got[agent] = true;
                 newly += 1;
+            } else if done_kind == DoneKind::Waiting && done.k == tag.k {
+                waiting[agent] = true;
             } else {
                 tracing::debug!(
                     agent,
@@ -230,6 +239,11 @@ impl CoordinatorPort for CoordinatorLink {
     /// Publishes round `(tick.k, stage)` to every agent and wakes them.
     fn broadcast(&mut self, tick: &Tick, stage: u32) -> Result<(), IpcError> {
         self.send(&WireTick::round(tick, stage))
+    }
+
+    /// Publishes every stage of `tick` ([`TickKind::RunTick`]) to every agent and wakes them.
+    fn broadcast_tick(&mut self, tick: &Tick, last_stage: u32) -> Result<(), IpcError> {
+        self.send(&WireTick::whole_tick(tick, last_stage))
     }
 
     /// Blocks until every agent reported round `tag` or `deadline` passes. Fails with

@@ -83,6 +83,17 @@ pub enum IpcError {
         /// `"dead"` (process died) or `"gone"` (node no longer exists).
         state: &'static str,
     },
+    /// A neighbour whose estimate this agent waits for died, and the coordinator did not
+    /// abort the run within the grace period that follows.
+    #[error("neighbour agent {agent} of run {run:?} is {state}")]
+    NeighbourDead {
+        /// Run id.
+        run: String,
+        /// Index of the neighbour.
+        agent: usize,
+        /// `"dead"` (process died) or `"gone"` (node no longer exists).
+        state: &'static str,
+    },
     /// The coordinator sent an abort tick (or stopped the run during start-up).
     #[error("run {run:?} was aborted by the coordinator at k={k}")]
     Aborted {

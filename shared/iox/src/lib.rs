@@ -24,6 +24,7 @@
 //! | `dptco/<run>/done`      | event (wakes the coordinator)           | all agents            | coordinator     |
 //! | `dptco/<run>/varpi/<j>` | pub/sub `[f64]` + [`EstimateHeader`]    | agent `j` only (1)    | agents that list `j` as neighbour |
 //! | `dptco/<run>/key/<j>`   | pub/sub [`PublicKey`] (masked mode only)| agent `j` only (1)    | agents that list `j` as neighbour |
+//! | `dptco/<run>/wake/<i>`  | event (wakes agent `i`, per-tick protocol) | the agents `i` reads | agent `i` only (1) |
 //!
 //! The key services exist only when the run is created with [`LinkOptions::key_exchange`] (the
 //! masked privacy mode, `dptco_privacy::masks`); each carries exactly one sample, the agent's
@@ -62,6 +63,15 @@
 //! before handing it to the buffer.
 //!
 //! # Waiting and liveness
+//!
+//! Under the per-tick protocol ([`TickKind::RunTick`]) an agent computes a tick's stages one
+//! after the other without a coordinator round between them: after each estimate it publishes
+//! it notifies the wake-up service of every agent that reads it, and
+//! [`AgentPort::wait_neighbours`] blocks on the agent's own wake-up listener and the clock's
+//! listener together (one `ppoll` on both sockets, after a take on both), so that a neighbour's
+//! estimate and the coordinator's abort both end the wait. It checks the coordinator and its
+//! neighbours every [`LIVENESS_PERIOD`]: a signal-0 probe of each process it knows, a node
+//! listing only when one is gone or not known yet, `O(1)` per neighbour per check.
 //!
 //! All waits block on an iceoryx2 listener. The listener also wakes up every
 //! [`LIVENESS_PERIOD`] so that the peer processes can be checked with `Node::list`: the
@@ -124,6 +134,8 @@
 //! [`AgentPort::read_neighbour_keys`]: dptco_protocol::transport::AgentPort::read_neighbour_keys
 //! [`AgentPort::read_neighbours`]: dptco_protocol::transport::AgentPort::read_neighbours
 //! [`AgentPort::report_done`]: dptco_protocol::transport::AgentPort::report_done
+//! [`AgentPort::wait_neighbours`]: dptco_protocol::transport::AgentPort::wait_neighbours
+//! [`TickKind::RunTick`]: dptco_protocol::wire::TickKind::RunTick
 //! [`CoordinatorPort::wait_all_ready`]: dptco_protocol::transport::CoordinatorPort::wait_all_ready
 //! [`CoordinatorPort::broadcast`]: dptco_protocol::transport::CoordinatorPort::broadcast
 //! [`CoordinatorPort::wait_round`]: dptco_protocol::transport::CoordinatorPort::wait_round
@@ -160,4 +172,4 @@ pub use names::{
 pub use observer::Observer;
 pub use runs::{clean_dead_runs, runs_with_files, CleanedRun, DeadRunsReport, LiveRun};
 pub use transport::Iceoryx2;
-pub use wait::poll_listener;
+pub use wait::{poll_listener, poll_listeners};

@@ -91,6 +91,12 @@ pub(crate) fn estimate_service_name(run: &str, agent: usize) -> String {
     format!("dptco/{run}/varpi/{agent}")
 }
 
+/// Name of agent `agent`'s wake-up event service: the agents it reads notify it after each
+/// estimate they publish under the per-tick protocol.
+pub(crate) fn wake_service_name(run: &str, agent: usize) -> String {
+    format!("dptco/{run}/wake/{agent}")
+}
+
 /// Name of the service of agent `agent`'s public key (masked mode).
 pub(crate) fn key_service_name(run: &str, agent: usize) -> String {
     format!("dptco/{run}/key/{agent}")
@@ -136,6 +142,7 @@ mod tests {
         assert_eq!(done_service_name("r1"), "dptco/r1/done");
         assert_eq!(estimate_service_name("r1", 3), "dptco/r1/varpi/3");
         assert_eq!(key_service_name("r1", 3), "dptco/r1/key/3");
+        assert_eq!(wake_service_name("r1", 3), "dptco/r1/wake/3");
         assert!(service_name(&estimate_service_name("r1", 3)).is_ok());
     }
 }

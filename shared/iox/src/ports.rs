@@ -87,6 +87,11 @@ impl<P: Debug + IceoryxSend + ZeroCopySend + 'static> Reader<P> {
             .map_err(|e| receive_error(&self.name, e))
     }
 
+    /// The listener that wakes this reader, for a wait on several listeners at once.
+    pub(crate) fn listener(&self) -> &Listener<Svc> {
+        &self.events
+    }
+
     /// Blocks until a writer wakes this reader or `timeout` passes; returns whether a peer
     /// was found dead meanwhile (see [`wait_on`]).
     pub(crate) fn wait(&self, timeout: Duration) -> Result<bool, IpcError> {

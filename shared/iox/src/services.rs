@@ -3,12 +3,15 @@
 //! its readers, [`Notified`]) and of the estimate and key services. The coordinator creates
 //! them with their limits ([`Access::Create`]); an agent opens the same descriptions, retrying
 //! while the coordinator has not created them yet ([`Access::Open`]). Also the single ports
-//! made on them and the node every process of a run starts with.
+//! made on them and the node every process of a run starts with. Each agent also has a wake-up
+//! event service of its own ([`RunServices::wake`]), which the agents it reads notify after
+//! each estimate under the per-tick protocol.
 
 use crate::error::{create_error, open_error, port_error, IpcError};
 use crate::names::{
     clock_service_name, done_service_name, estimate_service_name, key_service_name, service_name,
-    Svc, EVENT_ID_MAX, EVENT_PEER_DEAD, EVENT_SAMPLE, OBSERVER_BUFFER, OBSERVER_SLOTS,
+    wake_service_name, Svc, EVENT_ID_MAX, EVENT_PEER_DEAD, EVENT_SAMPLE, OBSERVER_BUFFER,
+    OBSERVER_SLOTS,
 };
 use dptco_protocol::transport::RunConfig;
 use dptco_protocol::wire::{Done, EstimateHeader, PublicKey, WireTick};
@@ -50,6 +53,33 @@ const OPEN_BACKOFF_MAX: Duration = Duration::from_millis(50);
 pub(crate) type EstimateService = PubSub<[f64], EstimateHeader>;
 /// One agent's key service (masked mode).
 pub(crate) type KeyService = PubSub<PublicKey, ()>;
+/// One agent's wake-up event service, with its name.
+pub(crate) struct WakeService {
+    /// Service name, `dptco/<run>/wake/<i>`.
+    pub(crate) name: String,
+    /// The opened or created service.
+    pub(crate) factory: EventService<Svc>,
+}
+
+impl WakeService {
+    /// The listener of the service's agent.
+    pub(crate) fn listener(&self) -> Result<Listener<Svc>, IpcError> {
+        self.factory
+            .listener_builder()
+            .create()
+            .map_err(|e| port_error(&self.name, "listener", e))
+    }
+
+    /// A notifier, for an agent that the service's agent reads.
+    pub(crate) fn notifier(&self) -> Result<Notifier<Svc>, IpcError> {
+        self.factory
+            .notifier_builder()
+            .default_event_id(EVENT_SAMPLE)
+            .create()
+            .map_err(|e| port_error(&self.name, "notifier", e))
+    }
+}
+
 /// A subscriber to one agent's estimates.
 pub(crate) type EstimateSubscriber = Subscriber<Svc, [f64], EstimateHeader>;
 
@@ -197,23 +227,27 @@ pub(crate) struct HeldServices {
     _done: Notified<Done>,
     _estimates: Vec<EstimateService>,
     _keys: Vec<KeyService>,
+    _wakes: Vec<WakeService>,
 }
 
 impl HeldServices {
     /// Keeps the clock and done services, the estimate services (every agent's for the
     /// coordinator; an agent's own and then its neighbours' for an agent) and the key services
-    /// (masked mode, in the same order).
+    /// (masked mode, in the same order) and the wake-up services (every agent's for the
+    /// coordinator; an agent's own and then its readers').
     pub(crate) fn new(
         clock: Notified<WireTick>,
         done: Notified<Done>,
         estimates: Vec<EstimateService>,
         keys: Vec<KeyService>,
+        wakes: Vec<WakeService>,
     ) -> Self {
         HeldServices {
             _clock: clock,
             _done: done,
             _estimates: estimates,
             _keys: keys,
+            _wakes: wakes,
         }
     }
 }
@@ -263,6 +297,20 @@ impl<'a> RunServices<'a> {
             b.publish_subscribe::<[f64]>()
                 .user_header::<EstimateHeader>()
         })
+    }
+
+    /// `dptco/<run>/wake/<i>`: wakes agent `i` (its one listener) when an agent it reads
+    /// (one notifier each) has published an estimate.
+    pub(crate) fn wake(&self, i: usize) -> Result<WakeService, IpcError> {
+        let name = wake_service_name(&self.cfg.run_id, i);
+        let notifiers = self.cfg.neighbours[i].len();
+        let limits = EventLimits {
+            listeners: 1 + OBSERVER_SLOTS,
+            notifiers: notifiers + NOTIFIER_SLACK,
+            nodes: notifiers + 2 + OBSERVER_SLOTS + NODE_SLACK,
+        };
+        let factory = self.event(&name, limits)?;
+        Ok(WakeService { name, factory })
     }
 
     /// `dptco/<run>/key/<j>`: agent `j`'s public key (masked mode).

@@ -117,6 +117,7 @@ fn tick(k: u64) -> Tick {
 fn round_of(command: Command) -> Option<Tag> {
     match command {
         Command::Round { tick, stage } => Some(Tag::new(tick.k, stage)),
+        Command::Tick { tick } => Some(Tag::new(tick.k, 0)),
         Command::Stop { .. } => None,
     }
 }
@@ -235,7 +236,7 @@ fn failures_are_reported_with_the_agent() {
     }
     let start = Instant::now();
     match coordinator.wait_round(Tag::new(1, 0), Instant::now() + Duration::from_millis(300)) {
-        Err(RoundError::Timeout { agents }) => assert_eq!(agents, vec![0, 1, 2]),
+        Err(RoundError::Timeout { agents, .. }) => assert_eq!(agents, vec![0, 1, 2]),
         other => panic!("expected a timeout, got {other:?}"),
     }
     assert!(start.elapsed() >= Duration::from_millis(300));
@@ -299,7 +300,9 @@ fn an_observer_sees_every_sample_and_only_reads() {
     });
     services_exist.recv().unwrap();
     let mut observer = Observer::attach(&cfg.run_id).unwrap();
-    assert_eq!(observer.services().len(), 4 + N);
+    // The clock and the done services (each pub/sub and event), one estimate and one wake-up
+    // service per agent.
+    assert_eq!(observer.services().len(), 4 + 2 * N);
     assert!(observer.services().iter().all(|s| s.observed));
     // The observer slot is taken.
     assert!(matches!(
@@ -376,7 +379,7 @@ fn an_observer_sees_every_sample_and_only_reads() {
         .iter()
         .filter(|p| p.node.as_ref().unwrap().name == OBSERVER_NODE_NAME)
         .count();
-    assert_eq!(observer_ports, 4 + N);
+    assert_eq!(observer_ports, 4 + 2 * N);
     drop(observer);
     clean(&cfg.run_id);
 }
@@ -392,7 +395,7 @@ fn keys_are_exchanged_before_the_first_tick() {
     let options = LinkOptions { key_exchange: true };
     let mut coordinator = Iceoryx2.create_coordinator(&cfg, &options).unwrap();
     let mut observer = Observer::attach(&cfg.run_id).unwrap();
-    assert_eq!(observer.services().len(), 4 + 2 * N);
+    assert_eq!(observer.services().len(), 4 + 3 * N);
     assert!(observer.services().iter().all(|s| s.observed));
     let key_of = |i: usize| [i as u8 + 1; 32];
     let agents: Vec<_> = (0..N)

@@ -123,26 +123,57 @@ pub(crate) fn wait_on(
     service: &str,
     timeout: Duration,
 ) -> Result<bool, IpcError> {
-    let receive_error = |reason: String| IpcError::Receive {
-        service: service.to_owned(),
-        reason,
-    };
+    wait_on_any(&[(listener, service)], timeout)
+}
+
+/// [`wait_on`] for several listeners at once (an agent's wake-up and clock listeners under
+/// the per-tick protocol): takes pending notifications from every listener and returns if any
+/// had one; otherwise blocks in one `ppoll` on all their sockets, then takes from every
+/// listener. Each listener thus follows the take, block, take rule of [`wait_on`]. Returns
+/// whether the peer-dead event was seen on any of them.
+pub(crate) fn wait_on_any(
+    listeners: &[(&Listener<Svc>, &str)],
+    timeout: Duration,
+) -> Result<bool, IpcError> {
     let mut peer_dead = false;
-    let mut take = || match listener.try_wait(|activation| {
+    let take_all = |peer_dead: &mut bool| -> Result<u64, IpcError> {
+        let mut taken = 0;
+        for (listener, service) in listeners {
+            taken += take(listener, service, peer_dead)?;
+        }
+        Ok(taken)
+    };
+    if take_all(&mut peer_dead)? > 0 {
+        return Ok(peer_dead);
+    }
+    let ports: Vec<&Listener<Svc>> = listeners.iter().map(|(l, _)| *l).collect();
+    poll_listeners(&ports, timeout).map_err(|e| IpcError::Receive {
+        service: listeners
+            .iter()
+            .map(|(_, s)| *s)
+            .collect::<Vec<_>>()
+            .join(", "),
+        reason: format!("ppoll: {e}"),
+    })?;
+    take_all(&mut peer_dead)?;
+    Ok(peer_dead)
+}
+
+/// Takes the pending notifications of `listener` without blocking; sets `peer_dead` if one
+/// was the peer-dead event. Returns how many it took.
+fn take(listener: &Listener<Svc>, service: &str, peer_dead: &mut bool) -> Result<u64, IpcError> {
+    match listener.try_wait(|activation| {
         if activation.id == EVENT_PEER_DEAD {
-            peer_dead = true;
+            *peer_dead = true;
         }
     }) {
         Ok(n) => Ok(n),
         Err(iceoryx2::port::listener::ListenerWaitError::InterruptSignal) => Ok(0),
-        Err(e) => Err(receive_error(format!("{e:?}"))),
-    };
-    if take()? > 0 {
-        return Ok(peer_dead);
+        Err(e) => Err(IpcError::Receive {
+            service: service.to_owned(),
+            reason: format!("{e:?}"),
+        }),
     }
-    poll_listener(listener, timeout).map_err(|e| receive_error(format!("ppoll: {e}")))?;
-    take()?;
-    Ok(peer_dead)
 }
 
 /// Blocks until `listener`'s socket is readable or `timeout` passes; a signal (`EINTR`) ends
@@ -157,19 +188,35 @@ pub fn poll_listener<S: iceoryx2::service::Service>(
 where
     Listener<S>: FileDescriptorBased,
 {
-    // SAFETY: the descriptor belongs to `listener`, which outlives this call.
-    let fd = unsafe { listener.file_descriptor().native_handle() };
-    let mut pollfd = libc::pollfd {
-        fd,
-        events: libc::POLLIN,
-        revents: 0,
-    };
+    poll_listeners(&[listener], timeout)
+}
+
+/// [`poll_listener`] on several listeners: blocks until one of their sockets is readable or
+/// `timeout` passes. The same rule holds for each listener: call it only right after a
+/// non-blocking take on every one of them found nothing.
+pub fn poll_listeners<S: iceoryx2::service::Service>(
+    listeners: &[&Listener<S>],
+    timeout: Duration,
+) -> std::io::Result<()>
+where
+    Listener<S>: FileDescriptorBased,
+{
+    let mut pollfds: Vec<libc::pollfd> = listeners
+        .iter()
+        .map(|listener| libc::pollfd {
+            // SAFETY: the descriptor belongs to `listener`, which outlives this call.
+            fd: unsafe { listener.file_descriptor().native_handle() },
+            events: libc::POLLIN,
+            revents: 0,
+        })
+        .collect();
     let timeout = libc::timespec {
         tv_sec: timeout.as_secs().min(i32::MAX as u64) as libc::time_t,
         tv_nsec: timeout.subsec_nanos() as libc::c_long,
     };
-    // SAFETY: one valid `pollfd`, a valid `timespec`, and no signal mask to install.
-    if unsafe { libc::ppoll(&mut pollfd, 1, &timeout, std::ptr::null()) } < 0 {
+    // SAFETY: `pollfds.len()` valid `pollfd`s, a valid `timespec`, no signal mask to install.
+    let n = pollfds.len() as libc::nfds_t;
+    if unsafe { libc::ppoll(pollfds.as_mut_ptr(), n, &timeout, std::ptr::null()) } < 0 {
         let e = std::io::Error::last_os_error();
         if e.kind() != std::io::ErrorKind::Interrupted {
             return Err(e);

@@ -234,7 +234,10 @@ fn steps(rec: &Recording) -> BTreeMap<u64, f64> {
     rec.records
         .iter()
         .filter_map(|r| match r {
-            WireRecord::Tick { kind: 0, tick, .. } => Some((tick.k, tick.h)),
+            // A round of the per-stage protocol (kind 0) or a whole tick (kind 4, per-tick).
+            WireRecord::Tick {
+                kind: 0 | 4, tick, ..
+            } => Some((tick.k, tick.h)),
             _ => None,
         })
         .collect()

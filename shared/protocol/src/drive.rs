@@ -13,6 +13,12 @@
 //! sends the next round. At the last stage of a tick each agent also advances its plant and
 //! hands one trajectory row to its sink.
 //!
+//! Under [`Protocol::PerTick`] the coordinator sends each tick once ([`Command::Tick`]) and
+//! waits for one report per agent: each agent computes stage `j` as soon as every neighbour's
+//! estimate tagged `(k, j)` is in ([`AgentPort::wait_neighbours`]) and reports once, tagged with
+//! the tick's last stage. Both protocols compute a stage in one place
+//! (`AgentDriver::compute_stage`), from the same inputs, so their values are bit-identical.
+//!
 //! Paced in real time ([`ClockPlan::pace`]), the coordinator releases tick `k` no earlier
 //! than `(t_k - t0) / speed` wall seconds after the start-up barrier (it sleeps until then)
 //! and logs when each tick was released and completed ([`ClockOutcome::timings`]); with
@@ -25,6 +31,7 @@ use dptco_engine::clock::{Schedule, Tick};
 use dptco_engine::engine::{AgentEngine, EngineError, Row, StageOutcome};
 use dptco_formats::output::Failure;
 use dptco_formats::pace::{LatePolicy, Pace, TickTiming};
+use dptco_formats::rounds::Protocol;
 use dptco_privacy::masks::{self, KeyPair, PrivacyError};
 use std::time::{Duration, Instant};
 use thiserror::Error;
@@ -38,8 +45,11 @@ pub struct ClockPlan<'a> {
     pub stages: u32,
     /// How long every agent may take to connect and announce itself ready.
     pub connect_timeout: Duration,
-    /// How long a round may take.
+    /// How long a stage may take: a per-stage round, or each of a tick's stages under the
+    /// per-tick protocol (a tick may then take `stages` times this).
     pub stage_timeout: Duration,
+    /// One coordinator round per stage, or one per tick.
+    pub protocol: Protocol,
     /// Agent ids by index, to name agents in messages.
     pub agent_ids: &'a [u32],
     /// How fast ticks are released: at full speed, or paced in real time.
@@ -65,9 +75,20 @@ impl ClockPlan<'_> {
                  died or hung, or its host is unreachable)",
                 self.id_of(*agent)
             ),
-            RoundError::Timeout { agents } => {
-                let ids: Vec<String> = agents.iter().map(|a| self.id_of(*a).to_string()).collect();
-                format!("agent {} missed the stage deadline", ids.join(", "))
+            RoundError::Timeout { agents, waiting } => {
+                let ids = |list: &[usize]| {
+                    let ids: Vec<String> =
+                        list.iter().map(|a| self.id_of(*a).to_string()).collect();
+                    ids.join(", ")
+                };
+                let mut text = format!("agent {} missed the stage deadline", ids(agents));
+                if !waiting.is_empty() {
+                    text += &format!(
+                        " (agent {} waited for its neighbours' estimates)",
+                        ids(waiting)
+                    );
+                }
+                text
             }
             RoundError::Reported { agent, status } => format!(
                 "agent {} reported {} (status {status})",
@@ -84,7 +105,8 @@ impl ClockPlan<'_> {
 pub struct ClockOutcome {
     /// Completed ticks.
     pub ticks: usize,
-    /// Completed rounds.
+    /// Completed stage rounds (ticks times stages, under either protocol: under the per-tick
+    /// protocol the agents run a tick's rounds among themselves).
     pub rounds: usize,
     /// Wall time from the start-up barrier to the end of the last round, in seconds.
     pub wall_seconds: f64,
@@ -124,7 +146,7 @@ pub fn run_clock<P: CoordinatorPort>(
     if let Err(e) = port.wait_all_ready(Instant::now() + plan.connect_timeout) {
         let _ = port.abort();
         let message = match &e {
-            RoundError::Timeout { agents } => {
+            RoundError::Timeout { agents, .. } => {
                 let ids: Vec<String> = agents.iter().map(|a| plan.id_of(*a).to_string()).collect();
                 format!(
                     "agent {} did not connect and report ready within the connect timeout ({} ms)",
@@ -153,11 +175,27 @@ pub fn run_clock<P: CoordinatorPort>(
             }
         }
         let release_s = started.elapsed().as_secs_f64();
-        for stage in 0..plan.stages {
+        let last_stage = plan.stages.saturating_sub(1);
+        // (stage, deadline, stage rounds it completes) of each coordinator round of the tick.
+        let rounds_of_tick: Vec<(u32, Duration, usize)> = match plan.protocol {
+            Protocol::PerStage => (0..plan.stages)
+                .map(|j| (j, plan.stage_timeout, 1))
+                .collect(),
+            Protocol::PerTick => vec![(
+                last_stage,
+                plan.stage_timeout * plan.stages.max(1),
+                plan.stages as usize,
+            )],
+        };
+        for (stage, timeout, stage_rounds) in rounds_of_tick {
             let tag = Tag::new(tick.k, stage);
-            port.broadcast(tick, stage).map_err(ClockError::Transport)?;
+            match plan.protocol {
+                Protocol::PerStage => port.broadcast(tick, stage),
+                Protocol::PerTick => port.broadcast_tick(tick, stage),
+            }
+            .map_err(ClockError::Transport)?;
             between(tag);
-            if let Err(e) = port.wait_round(tag, Instant::now() + plan.stage_timeout) {
+            if let Err(e) = port.wait_round(tag, Instant::now() + timeout) {
                 let message = plan.describe(&e);
                 tracing::error!(
                     tick = tick.k,
@@ -172,7 +210,7 @@ pub fn run_clock<P: CoordinatorPort>(
                 });
                 break 'run;
             }
-            rounds += 1;
+            rounds += stage_rounds;
         }
         let done_s = started.elapsed().as_secs_f64();
         let timing = TickTiming {
@@ -235,6 +273,11 @@ pub struct Masking {
     /// Entries of a pairwise mask lie in `[-scale, scale]`.
     pub scale: f64,
 }
+
+/// How long an agent waits for its neighbours' estimates of one stage before it tells the
+/// coordinator that it is waiting ([`AgentPort::report_waiting`]); a normal stage is far
+/// shorter.
+pub const WAITING_AFTER: Duration = Duration::from_millis(100);
 
 /// A failed trajectory sink, as the sink reports it.
 pub type SinkError = Box<dyn std::error::Error + Send + Sync + 'static>;
@@ -302,6 +345,8 @@ pub struct AgentDriver {
     masking: Option<Masking>,
     inputs: Vec<Vec<f64>>,
     first_row_given: bool,
+    /// Set by the first [`Command::Tick`]: a tick may then take `stages` stage deadlines.
+    per_tick: bool,
 }
 
 impl AgentDriver {
@@ -322,6 +367,7 @@ impl AgentDriver {
             masking,
             inputs,
             first_row_given: false,
+            per_tick: false,
         }
     }
 
@@ -360,30 +406,71 @@ impl AgentDriver {
             .map_err(AgentError::transport("announcing ready"))
     }
 
-    /// Waits for the clock's next command and carries it out.
+    /// Waits for the clock's next command and carries it out: one stage ([`Command::Round`]),
+    /// or every stage of a tick ([`Command::Tick`]).
     pub fn step<P: AgentPort>(
         &mut self,
         port: &mut P,
         on_row: &mut dyn FnMut(&Row) -> Result<(), SinkError>,
     ) -> Result<Step, AgentError<P::Error>> {
+        // Under the per-tick protocol the next tick comes once the slowest agent finished
+        // every stage of this one.
+        let tick_wait = if self.per_tick {
+            self.tick_wait * self.stages.max(1)
+        } else {
+            self.tick_wait
+        };
         let command = port
-            .wait_tick(Instant::now() + self.tick_wait)
+            .wait_tick(Instant::now() + tick_wait)
             .map_err(AgentError::transport("waiting for the clock"))?;
         if let Some(m) = self.masking.take() {
-            if matches!(command, Command::Round { .. }) {
+            if matches!(command, Command::Round { .. } | Command::Tick { .. }) {
                 self.apply_mask(port, &m)?;
             }
         }
         self.give_first_row(on_row).map_err(AgentError::Sink)?;
-        let (tick, stage) = match command {
-            Command::Stop { k } => return Ok(Step::Stopped { k }),
-            Command::Round { tick, stage } => (tick, stage),
-        };
+        match command {
+            Command::Stop { k } => Ok(Step::Stopped { k }),
+            Command::Round { tick, stage } => {
+                let tag = Tag::new(tick.k, stage);
+                port.read_neighbours(tag, &mut self.inputs)
+                    .map_err(AgentError::transport("reading the neighbours' estimates"))?;
+                self.compute_stage(port, &tick, stage, on_row)?;
+                port.report_done(tag, Done::STATUS_OK)
+                    .map_err(AgentError::transport("reporting to the coordinator"))?;
+                Ok(Step::Round(tag))
+            }
+            Command::Tick { tick } => {
+                self.per_tick = true;
+                // Longer than the coordinator's deadline for the tick, so that a neighbour
+                // that hangs is named by the coordinator, which then aborts the run.
+                let deadline = Instant::now() + self.tick_wait * self.stages.max(1);
+                for stage in 0..self.stages {
+                    self.wait_neighbours(port, Tag::new(tick.k, stage), deadline)?;
+                    self.compute_stage(port, &tick, stage, on_row)?;
+                }
+                let tag = Tag::new(tick.k, self.stages.saturating_sub(1));
+                port.report_done(tag, Done::STATUS_OK)
+                    .map_err(AgentError::transport("reporting to the coordinator"))?;
+                Ok(Step::Round(tag))
+            }
+        }
+    }
+
+    /// Stage `stage` of `tick` from the neighbours' values in `self.inputs`: the one place a
+    /// stage is computed, under either protocol. Hands a completed tick's row to the sink,
+    /// publishes the estimate tagged with the next round, and on an engine failure reports
+    /// it to the coordinator before returning the error.
+    fn compute_stage<P: AgentPort>(
+        &mut self,
+        port: &mut P,
+        tick: &Tick,
+        stage: u32,
+        on_row: &mut dyn FnMut(&Row) -> Result<(), SinkError>,
+    ) -> Result<(), AgentError<P::Error>> {
         let tag = Tag::new(tick.k, stage);
-        port.read_neighbours(tag, &mut self.inputs)
-            .map_err(AgentError::transport("reading the neighbours' estimates"))?;
         let refs: Vec<&[f64]> = self.inputs.iter().map(Vec::as_slice).collect();
-        match self.engine.stage(&tick, stage, &refs) {
+        match self.engine.stage(tick, stage, &refs) {
             Ok(StageOutcome::Continue) => {}
             Ok(StageOutcome::TickComplete(row)) => on_row(&row).map_err(AgentError::Sink)?,
             Err(source) => {
@@ -397,10 +484,36 @@ impl AgentDriver {
             }
         }
         port.publish_estimate(tag.next(self.stages), self.engine.published())
-            .map_err(AgentError::transport("publishing the estimate"))?;
-        port.report_done(tag, Done::STATUS_OK)
-            .map_err(AgentError::transport("reporting to the coordinator"))?;
-        Ok(Step::Round(tag))
+            .map_err(AgentError::transport("publishing the estimate"))
+    }
+
+    /// Waits until `deadline` for every neighbour's estimate tagged `tag` (per-tick
+    /// protocol), telling the coordinator once it has waited [`WAITING_AFTER`].
+    fn wait_neighbours<P: AgentPort>(
+        &mut self,
+        port: &mut P,
+        tag: Tag,
+        deadline: Instant,
+    ) -> Result<(), AgentError<P::Error>> {
+        let during = "waiting for the neighbours' estimates";
+        let soon = (Instant::now() + WAITING_AFTER).min(deadline);
+        if port
+            .wait_neighbours(tag, &mut self.inputs, soon)
+            .map_err(AgentError::transport(during))?
+        {
+            return Ok(());
+        }
+        port.report_waiting(tag)
+            .map_err(AgentError::transport("telling the coordinator it waits"))?;
+        if port
+            .wait_neighbours(tag, &mut self.inputs, deadline)
+            .map_err(AgentError::transport(during))?
+        {
+            return Ok(());
+        }
+        // The deadline passed: the transport's own read names the neighbour that is missing.
+        port.read_neighbours(tag, &mut self.inputs)
+            .map_err(AgentError::transport(during))
     }
 
     /// [`Self::start`], then [`Self::step`] until the coordinator stops the run; returns the

@@ -10,8 +10,8 @@
 use crate::neighbours::{Missing, NeighbourBuffer, Offered};
 use crate::tag::Tag;
 use crate::transport::{
-    AgentPort, Command, ConfigError, CoordinatorPort, LinkOptions, RoundError, RunConfig,
-    Transport, KEY_LEN,
+    deadline_missed, AgentPort, Command, ConfigError, CoordinatorPort, LinkOptions, RoundError,
+    RunConfig, Transport, KEY_LEN,
 };
 use crate::wire::{Done, DoneKind, TickKind, WireTick};
 use dptco_engine::clock::Tick;
@@ -202,6 +202,7 @@ impl MemoryCoordinator {
     fn collect(&mut self, kind: DoneKind, tag: Tag) -> Result<(), RoundError<MemoryError>> {
         with_board(&self.board, |b| {
             let mut got = vec![false; b.cfg.n_agents];
+            let mut waiting = vec![false; b.cfg.n_agents];
             while let Some(done) = b.done.pop_front() {
                 let agent = done.agent as usize;
                 if done.status != Done::STATUS_OK {
@@ -213,12 +214,17 @@ impl MemoryCoordinator {
                 if done.kind() == Some(kind) && done.tag() == tag {
                     got[agent] = true;
                 }
+                if done.kind() == Some(DoneKind::Waiting) && done.k == tag.k {
+                    waiting[agent] = true;
+                }
             }
-            let agents: Vec<usize> = (0..got.len()).filter(|&i| !got[i]).collect();
-            if agents.is_empty() {
+            if got.iter().all(|&g| g) {
                 Ok(())
             } else {
-                Err(RoundError::Timeout { agents })
+                Err(deadline_missed(
+                    (0..got.len()).filter(|&i| !got[i]),
+                    &waiting,
+                ))
             }
         })
     }
@@ -233,6 +239,13 @@ impl CoordinatorPort for MemoryCoordinator {
 
     fn broadcast(&mut self, tick: &Tick, stage: u32) -> Result<(), MemoryError> {
         with_board(&self.board, |b| b.broadcast(WireTick::round(tick, stage)));
+        Ok(())
+    }
+
+    fn broadcast_tick(&mut self, tick: &Tick, last_stage: u32) -> Result<(), MemoryError> {
+        with_board(&self.board, |b| {
+            b.broadcast(WireTick::whole_tick(tick, last_stage))
+        });
         Ok(())
     }
 
@@ -312,12 +325,55 @@ impl AgentPort for MemoryAgent {
                 tick: tick.tick(),
                 stage: tick.stage,
             }),
+            Some(TickKind::RunTick) => Ok(Command::Tick { tick: tick.tick() }),
             Some(TickKind::Stop) => Ok(Command::Stop { k: tick.k }),
             _ => Err(MemoryError::Aborted { k: tick.k }),
         }
     }
 
     fn read_neighbours(&mut self, tag: Tag, out: &mut [Vec<f64>]) -> Result<(), MemoryError> {
+        match self.take_neighbours(tag, out)? {
+            None => Ok(()),
+            Some(pos) => Err(self.buffers[pos].missing(tag).into()),
+        }
+    }
+
+    /// Does not block: on one thread an estimate that is not there cannot arrive, so a
+    /// missing one returns `false` at once, whatever the deadline.
+    fn wait_neighbours(
+        &mut self,
+        tag: Tag,
+        out: &mut [Vec<f64>],
+        _deadline: Instant,
+    ) -> Result<bool, MemoryError> {
+        Ok(self.take_neighbours(tag, out)?.is_none())
+    }
+
+    fn report_waiting(&mut self, tag: Tag) -> Result<(), MemoryError> {
+        let me = self.agent;
+        with_board(&self.board, |b| {
+            b.send_done(me, DoneKind::Waiting, tag, Done::STATUS_OK)
+        });
+        Ok(())
+    }
+
+    fn report_done(&mut self, tag: Tag, status: u32) -> Result<(), MemoryError> {
+        let me = self.agent;
+        with_board(&self.board, |b| {
+            b.send_done(me, DoneKind::Round, tag, status)
+        });
+        Ok(())
+    }
+}
+
+impl MemoryAgent {
+    /// Fills `out` with every neighbour's estimate tagged `tag` that is there; returns the
+    /// position of the first neighbour without one.
+    fn take_neighbours(
+        &mut self,
+        tag: Tag,
+        out: &mut [Vec<f64>],
+    ) -> Result<Option<usize>, MemoryError> {
         if out.len() != self.buffers.len() {
             return Err(MemoryError::InvalidArgument(format!(
                 "agent {} has {} neighbours but {} output vectors were given",
@@ -341,19 +397,11 @@ impl AgentPort for MemoryAgent {
                     }
                 }
                 if !found {
-                    return Err(buffer.missing(tag).into());
+                    return Ok(Some(pos));
                 }
             }
-            Ok(())
+            Ok(None)
         })
-    }
-
-    fn report_done(&mut self, tag: Tag, status: u32) -> Result<(), MemoryError> {
-        let me = self.agent;
-        with_board(&self.board, |b| {
-            b.send_done(me, DoneKind::Round, tag, status)
-        });
-        Ok(())
     }
 }
 
@@ -424,7 +472,49 @@ mod tests {
             .unwrap_err();
         let err = c.wait_round(Tag::START, Instant::now()).unwrap_err();
         assert!(
-            matches!(&err, RoundError::Timeout { agents } if agents == &vec![1, 2]),
+            matches!(&err, RoundError::Timeout { agents, .. } if agents == &vec![1, 2]),
+            "{err:?}"
+        );
+    }
+
+    #[test]
+    fn a_whole_tick_waits_for_neighbours_and_its_deadline_names_who_holds_up() {
+        let cfg = ring3();
+        let (mut c, mut agents) = open_all(&cfg);
+        for (i, a) in agents.iter_mut().enumerate() {
+            a.publish_estimate(Tag::START, &[i as f64]).unwrap();
+            a.announce_ready().unwrap();
+        }
+        c.wait_all_ready(Instant::now()).unwrap();
+        let tick = Tick::default();
+        c.broadcast_tick(&tick, 1).unwrap();
+        let mut out = vec![vec![]; 2];
+        for a in agents.iter_mut() {
+            assert_eq!(a.wait_tick(Instant::now()), Ok(Command::Tick { tick }));
+        }
+        assert!(agents[0]
+            .wait_neighbours(Tag::START, &mut out, Instant::now())
+            .unwrap());
+        assert_eq!(out, vec![vec![1.0], vec![2.0]]);
+        // Stage 1 needs the neighbours' stage-0 results: agent 1's is there, agent 2's not.
+        agents[1].publish_estimate(Tag::new(0, 1), &[11.0]).unwrap();
+        assert!(!agents[0]
+            .wait_neighbours(Tag::new(0, 1), &mut out, Instant::now())
+            .unwrap());
+        agents[2].publish_estimate(Tag::new(0, 1), &[12.0]).unwrap();
+        assert!(agents[0]
+            .wait_neighbours(Tag::new(0, 1), &mut out, Instant::now())
+            .unwrap());
+        assert_eq!(out, vec![vec![11.0], vec![12.0]]);
+        // Agent 0 reports the tick; agent 1 waits; agent 2 is the one late.
+        agents[0]
+            .report_done(Tag::new(0, 1), Done::STATUS_OK)
+            .unwrap();
+        agents[1].report_waiting(Tag::new(0, 1)).unwrap();
+        let err = c.wait_round(Tag::new(0, 1), Instant::now()).unwrap_err();
+        assert!(
+            matches!(&err, RoundError::Timeout { agents, waiting }
+                if agents == &vec![2] && waiting == &vec![1]),
             "{err:?}"
         );
     }

@@ -55,6 +55,8 @@ pub struct NeighbourBuffer {
     ahead: Vec<(Tag, Vec<f64>)>,
     /// Tag of the latest estimate received.
     latest: Option<Tag>,
+    /// Tag of the estimate last copied out.
+    delivered: Option<Tag>,
 }
 
 impl NeighbourBuffer {
@@ -66,6 +68,7 @@ impl NeighbourBuffer {
             capacity: capacity.max(1),
             ahead: Vec::new(),
             latest: None,
+            delivered: None,
         }
     }
 
@@ -89,13 +92,19 @@ impl NeighbourBuffer {
     }
 
     /// Drops every kept estimate older than `want`; if one tagged `want` was kept, moves its
-    /// values into `out` and returns `true`.
+    /// values into `out` and returns `true`. If the estimate tagged `want` was already copied
+    /// out, returns `true` and leaves `out` as it is: a wait that ran out of time with some
+    /// neighbours' estimates in and tries again passes the same `out`, which holds them.
     pub fn take_kept(&mut self, want: Tag, out: &mut Vec<f64>) -> bool {
+        if self.delivered == Some(want) {
+            return true;
+        }
         self.ahead.retain(|(tag, _)| *tag >= want);
         match self.ahead.iter().position(|(tag, _)| *tag == want) {
             Some(pos) => {
                 let (_, values) = self.ahead.remove(pos);
                 *out = values;
+                self.delivered = Some(want);
                 true
             }
             None => false,
@@ -110,6 +119,7 @@ impl NeighbourBuffer {
             Ordering::Equal => {
                 out.clear();
                 out.extend_from_slice(values);
+                self.delivered = Some(want);
                 Offered::Matched
             }
             Ordering::Greater => {
@@ -130,6 +140,19 @@ mod tests {
 
     fn t(k: u64, stage: u32) -> Tag {
         Tag::new(k, stage)
+    }
+
+    #[test]
+    fn a_second_request_for_the_tag_delivered_is_answered_from_the_callers_copy() {
+        let mut buf = NeighbourBuffer::new(3, 4);
+        let mut out = vec![];
+        assert_eq!(
+            buf.offer(t(0, 1), &[1.0], t(0, 1), &mut out),
+            Offered::Matched
+        );
+        assert!(buf.take_kept(t(0, 1), &mut out));
+        assert_eq!(out, vec![1.0]);
+        assert!(!buf.take_kept(t(0, 2), &mut out));
     }
 
     #[test]
@@ -159,10 +182,12 @@ mod tests {
         assert!(!buf.take_kept(t(0, 1), &mut out), "(0, 2) is not (0, 1)");
         assert!(buf.take_kept(t(0, 2), &mut out));
         assert_eq!(out, vec![2.0]);
+        out.clear();
         assert!(
-            !buf.take_kept(t(0, 2), &mut out),
-            "a kept sample is handed out once"
+            buf.take_kept(t(0, 2), &mut out),
+            "asked again, the tag delivered is answered from the caller's copy"
         );
+        assert!(out.is_empty(), "a kept sample is moved out once");
     }
 
     #[test]

@@ -172,6 +172,9 @@ pub fn run_observed(
         stages,
         connect_timeout: Duration::ZERO,
         stage_timeout: Duration::ZERO,
+        // On one thread an agent cannot wait for a neighbour's stage, so the simulator drives
+        // stage by stage; the per-tick protocol computes the same values in the same order.
+        protocol: dptco_formats::rounds::Protocol::PerStage,
         agent_ids: topo.agents(),
         pace: dptco_formats::pace::Pace::AsFast,
         on_late: dptco_formats::pace::LatePolicy::Report,

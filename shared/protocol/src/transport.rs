@@ -131,6 +131,29 @@ pub struct LinkOptions {
     pub key_exchange: bool,
 }
 
+/// The error of a deadline that found `missing` agents without a report: those that did not
+/// say they were waiting for a neighbour ([`AgentPort::report_waiting`]; `waiting[i]`) hold
+/// the others up and are named; those that did are listed apart. If every missing agent
+/// waited, all are named.
+pub fn deadline_missed<E>(
+    missing: impl IntoIterator<Item = usize>,
+    waiting: &[bool],
+) -> RoundError<E> {
+    let waits = |a: &usize| waiting.get(*a).copied().unwrap_or(false);
+    let (waited, agents): (Vec<usize>, Vec<usize>) = missing.into_iter().partition(waits);
+    if agents.is_empty() {
+        RoundError::Timeout {
+            agents: waited,
+            waiting: Vec::new(),
+        }
+    } else {
+        RoundError::Timeout {
+            agents,
+            waiting: waited,
+        }
+    }
+}
+
 /// Failure of a coordinator wait ([`CoordinatorPort::wait_all_ready`],
 /// [`CoordinatorPort::wait_round`]). Agents are named by their index.
 #[derive(Debug, Error)]
@@ -151,8 +174,12 @@ pub enum RoundError<E> {
     /// The deadline passed before these agents reported.
     #[error("timed out waiting for agents {agents:?}")]
     Timeout {
-        /// Indices of the agents that did not report.
+        /// Indices of the agents that did not report (and, under the per-tick protocol, did
+        /// not say they were waiting for a neighbour).
         agents: Vec<usize>,
+        /// Indices of the agents that did not report because they were waiting for a
+        /// neighbour's estimate (per-tick protocol).
+        waiting: Vec<usize>,
     },
     /// The agent reported a non-zero status ([`crate::wire::Done`]'s status codes).
     #[error("agent {agent} reported status {status}")]
@@ -174,7 +201,7 @@ impl<E> RoundError<E> {
             RoundError::Dead { agent }
             | RoundError::Lost { agent }
             | RoundError::Reported { agent, .. } => Some(*agent),
-            RoundError::Timeout { agents } => agents.first().copied(),
+            RoundError::Timeout { agents, .. } => agents.first().copied(),
             RoundError::Transport(_) => None,
         }
     }
@@ -189,6 +216,13 @@ pub enum Command {
         tick: Tick,
         /// The stage within it.
         stage: u32,
+    },
+    /// Compute every stage of `tick` (the per-tick protocol): stage `j` once every
+    /// neighbour's estimate tagged `(tick.k, j)` is in; report once, tagged with the last
+    /// stage.
+    Tick {
+        /// The tick.
+        tick: Tick,
     },
     /// The run ended normally after tick `k`.
     Stop {
@@ -210,8 +244,14 @@ pub trait CoordinatorPort {
     /// Sends round `(tick.k, stage)` to every agent.
     fn broadcast(&mut self, tick: &Tick, stage: u32) -> Result<(), Self::Error>;
 
+    /// Sends every stage of `tick` to every agent at once (the per-tick protocol): agents
+    /// chain the stages among themselves and report once, tagged `(tick.k, last_stage)`.
+    fn broadcast_tick(&mut self, tick: &Tick, last_stage: u32) -> Result<(), Self::Error>;
+
     /// Returns once every agent reported round `tag`, or fails naming an agent that reported
-    /// an error, died or missed `deadline`.
+    /// an error, died or missed `deadline`. At the deadline, agents that said they were
+    /// waiting for a neighbour ([`AgentPort::report_waiting`]) are named after those that
+    /// did not.
     fn wait_round(&mut self, tag: Tag, deadline: Instant) -> Result<(), RoundError<Self::Error>>;
 
     /// Ends the run normally: every agent's next [`AgentPort::wait_tick`] returns
@@ -251,6 +291,23 @@ pub trait AgentPort {
     /// naming the first neighbour without one. Does not block: the coordinator sends a round
     /// only after every estimate it needs was published.
     fn read_neighbours(&mut self, tag: Tag, out: &mut [Vec<f64>]) -> Result<(), Self::Error>;
+
+    /// Blocks until every neighbour's estimate tagged exactly `tag` is in, filling `out[p]`
+    /// for the `p`-th neighbour (the per-tick protocol, where a neighbour may still be
+    /// computing the previous stage). Returns `false` if some estimate is still missing at
+    /// `deadline`. Fails on an abort from the coordinator (another agent failed), a dead
+    /// coordinator, a neighbour found dead, or a bad sample. Never spins.
+    fn wait_neighbours(
+        &mut self,
+        tag: Tag,
+        out: &mut [Vec<f64>],
+        deadline: Instant,
+    ) -> Result<bool, Self::Error>;
+
+    /// Tells the coordinator that this agent has been waiting a while for a neighbour's
+    /// estimate tagged `tag` (per-tick protocol), so that a stage deadline names the agent
+    /// that holds the others up, not those that wait on it.
+    fn report_waiting(&mut self, tag: Tag) -> Result<(), Self::Error>;
 
     /// Reports round `tag` to the coordinator with `status` ([`crate::wire::Done`]'s codes).
     fn report_done(&mut self, tag: Tag, status: u32) -> Result<(), Self::Error>;
@@ -313,6 +370,19 @@ mod tests {
             let err = cfg(list).validate().unwrap_err().to_string();
             assert!(err.contains(needle), "{err}");
         }
+    }
+
+    #[test]
+    fn a_deadline_names_the_agents_that_do_not_wait() {
+        let waiting = [true, false, true, false];
+        let split =
+            |missing: Vec<usize>, waiting: &[bool]| match deadline_missed::<()>(missing, waiting) {
+                RoundError::Timeout { agents, waiting } => (agents, waiting),
+                other => panic!("{other:?}"),
+            };
+        assert_eq!(split(vec![0, 1, 2, 3], &waiting), (vec![1, 3], vec![0, 2]));
+        assert_eq!(split(vec![2], &waiting), (vec![2], vec![]));
+        assert_eq!(split(vec![0, 5], &[]), (vec![0, 5], vec![]));
     }
 
     #[test]

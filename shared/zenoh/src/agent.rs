@@ -14,10 +14,14 @@ use dptco_protocol::transport::{AgentPort, Command, RunConfig, KEY_LEN};
 use dptco_protocol::wire::envelope::{open, NetMessage};
 use dptco_protocol::wire::{Done, DoneKind, EstimateHeader, PublicKey, TickKind, WireTick};
 use std::collections::VecDeque;
-use std::time::Instant;
+use std::time::{Duration, Instant};
 use zenoh::liveliness::LivelinessToken;
 use zenoh::pubsub::Subscriber;
 use zenoh::{Session, Wait};
+
+/// How long an agent that saw a neighbour's token go away keeps waiting for the
+/// coordinator's abort before it fails by itself, so that the coordinator names the agent.
+const NEIGHBOUR_GRACE: Duration = Duration::from_secs(1);
 
 /// Estimates of a later round kept per neighbour.
 const KEPT_ESTIMATES: usize = 64;
@@ -30,6 +34,10 @@ struct Neighbour {
     arrived: VecDeque<(Tag, Vec<f64>)>,
     /// Its initial estimate has arrived at least once (the start-up barrier's proof).
     heard: bool,
+    /// Its liveliness key.
+    alive_key: String,
+    /// When its liveliness token went away, if it did.
+    gone_since: Option<Instant>,
     key: Option<[u8; KEY_LEN]>,
 }
 
@@ -114,6 +122,7 @@ impl ZenohAgent {
             inbox.subscribe(&session, &keys::clock(run), Feed::Clock)?,
         ];
         for (p, &j) in read.iter().enumerate() {
+            subscriptions.push(inbox.watch(&session, &keys::agent_alive(run, j))?);
             subscriptions.push(inbox.subscribe(
                 &session,
                 &keys::varpi(run, j),
@@ -156,6 +165,8 @@ impl ZenohAgent {
                     buffer: NeighbourBuffer::new(j, KEPT_ESTIMATES),
                     arrived: VecDeque::new(),
                     heard: false,
+                    alive_key: keys::agent_alive(run, j),
+                    gone_since: None,
                     key: None,
                 })
                 .collect(),
@@ -259,6 +270,11 @@ impl ZenohAgent {
                     return Err(ZenohError::CoordinatorGone {
                         run: self.cfg.run_id.clone(),
                     });
+                }
+                if !alive {
+                    if let Some(n) = self.neighbours.iter_mut().find(|n| n.alive_key == key) {
+                        n.gone_since.get_or_insert_with(Instant::now);
+                    }
                 }
                 return Ok(());
             }
@@ -482,6 +498,19 @@ impl AgentPort for ZenohAgent {
                     stage: tick.stage,
                 })
             }
+            Some(TickKind::RunTick) => {
+                let tag = tick.tag();
+                if self.last.is_some_and(|last| tag <= last) {
+                    let e = self.bad_clock(format!(
+                        "tick {tag} after round {}: the clock went backwards",
+                        self.last.unwrap_or_default()
+                    ));
+                    return Err(self.failed(e));
+                }
+                self.last = Some(tag);
+                self.phase = Phase::Running;
+                Ok(Command::Tick { tick: tick.tick() })
+            }
             Some(TickKind::Stop) => {
                 self.leave();
                 Ok(Command::Stop { k: tick.k })
@@ -522,6 +551,66 @@ impl AgentPort for ZenohAgent {
             }
         }
         Ok(())
+    }
+
+    /// Waits until `deadline` for every neighbour's estimate tagged `tag`, filing whatever
+    /// arrives meanwhile: an abort tick ends the wait, another tick is kept for
+    /// [`AgentPort::wait_tick`]; a neighbour whose token went away ends it after
+    /// [`NEIGHBOUR_GRACE`] without an abort.
+    fn wait_neighbours(
+        &mut self,
+        tag: Tag,
+        out: &mut [Vec<f64>],
+        deadline: Instant,
+    ) -> Result<bool, ZenohError> {
+        if out.len() != self.neighbours.len() {
+            return Err(ZenohError::InvalidArgument(format!(
+                "agent {} has {} neighbours but {} output vectors were given",
+                self.agent,
+                self.neighbours.len(),
+                out.len()
+            )));
+        }
+        for (p, slot) in out.iter_mut().enumerate() {
+            while !self.neighbours[p].take(tag, slot) {
+                if let Some(k) = self
+                    .ticks
+                    .iter()
+                    .find(|t| t.kind() == Some(TickKind::Abort))
+                    .map(|t| t.k)
+                {
+                    self.leave();
+                    return Err(self.aborted(k));
+                }
+                let now = Instant::now();
+                let gone = self
+                    .neighbours
+                    .iter()
+                    .filter_map(|n| n.gone_since.map(|since| (n.agent, since)))
+                    .min_by_key(|(_, since)| *since);
+                let mut until = deadline;
+                if let Some((agent, since)) = gone {
+                    if now >= since + NEIGHBOUR_GRACE {
+                        return Err(ZenohError::NeighbourGone {
+                            run: self.cfg.run_id.clone(),
+                            agent,
+                        });
+                    }
+                    until = until.min(since + NEIGHBOUR_GRACE);
+                }
+                if now >= deadline {
+                    return Ok(false);
+                }
+                if let Err(e) = self.pump(until) {
+                    return Err(self.failed(e));
+                }
+            }
+        }
+        Ok(true)
+    }
+
+    fn report_waiting(&mut self, tag: Tag) -> Result<(), ZenohError> {
+        self.send_done(DoneKind::Waiting, tag, Done::STATUS_OK)
     }
 
     fn report_done(&mut self, tag: Tag, status: u32) -> Result<(), ZenohError> {

@@ -8,7 +8,7 @@ use crate::session::{open_session, Feed, Inbox, Incoming, Outlet, Role, SessionS
 use crate::transport::ZenohLink;
 use dptco_engine::clock::Tick;
 use dptco_protocol::tag::Tag;
-use dptco_protocol::transport::{CoordinatorPort, RoundError, RunConfig};
+use dptco_protocol::transport::{deadline_missed, CoordinatorPort, RoundError, RunConfig};
 use dptco_protocol::wire::envelope::{open, NetMessage};
 use dptco_protocol::wire::{Done, DoneKind, TickKind, WireTick};
 use std::time::{Duration, Instant};
@@ -184,6 +184,7 @@ impl ZenohCoordinator {
     ) -> Result<(), WaitError> {
         let n = self.cfg.n_agents;
         let mut got = vec![false; n];
+        let mut waiting = vec![false; n];
         let mut remaining = n;
         let mut next_repeat = Instant::now() + REPEAT;
         while remaining > 0 {
@@ -192,8 +193,7 @@ impl ZenohCoordinator {
             }
             let now = Instant::now();
             if now >= deadline {
-                let agents = (0..n).filter(|&a| !got[a]).collect();
-                return Err(RoundError::Timeout { agents });
+                return Err(deadline_missed((0..n).filter(|&a| !got[a]), &waiting));
             }
             let wake = match repeat {
                 Some(tick) if now >= next_repeat => {
@@ -209,6 +209,8 @@ impl ZenohCoordinator {
                 if done.kind() == Some(kind) && done.tag() == tag && !got[agent] {
                     got[agent] = true;
                     remaining -= 1;
+                } else if done.kind() == Some(DoneKind::Waiting) && done.k == tag.k {
+                    waiting[agent] = true;
                 } else {
                     tracing::trace!(
                         agent,
@@ -257,6 +259,10 @@ impl CoordinatorPort for ZenohCoordinator {
 
     fn broadcast(&mut self, tick: &Tick, stage: u32) -> Result<(), ZenohError> {
         self.send(WireTick::round(tick, stage))
+    }
+
+    fn broadcast_tick(&mut self, tick: &Tick, last_stage: u32) -> Result<(), ZenohError> {
+        self.send(WireTick::whole_tick(tick, last_stage))
     }
 
     fn wait_round(&mut self, tag: Tag, deadline: Instant) -> Result<(), WaitError> {

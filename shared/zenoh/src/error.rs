@@ -85,6 +85,15 @@ pub enum ZenohError {
         /// Run id.
         run: String,
     },
+    /// A neighbour whose estimate this agent waits for left the run (its liveliness token went
+    /// away), and the coordinator did not abort the run within the grace period that follows.
+    #[error("neighbour agent {agent} left run {run:?} (its session closed or its lease expired)")]
+    NeighbourGone {
+        /// Run id.
+        run: String,
+        /// Index of the neighbour.
+        agent: usize,
+    },
     /// A wait ran out of time.
     #[error("timed out waiting for {what}")]
     Timeout {

@@ -113,7 +113,9 @@ fn spy(args: &Args) -> Result<bool, Box<dyn std::error::Error>> {
         for sample in &samples[start..] {
             if let WireMessage::Tick(tick) = &sample.message {
                 match tick.kind() {
-                    Some(TickKind::Run) if ports.is_none() => ports = Some(observer.ports()?),
+                    Some(TickKind::Run | TickKind::RunTick) if ports.is_none() => {
+                        ports = Some(observer.ports()?)
+                    }
                     Some(TickKind::Stop) => end = Some("stop"),
                     Some(TickKind::Abort) => end = Some("abort"),
                     _ => (),

@@ -42,6 +42,10 @@ pub enum TickKind {
     /// Start-up barrier: every agent is connected, agents may publish their initial estimate.
     /// Consumed by the transport during start-up, never handed to the round loop.
     Connected = 3,
+    /// Run every stage of tick `k` (the per-tick protocol): each agent computes stage `j` once
+    /// its neighbours' estimates tagged `(k, j)` are in, and reports once, tagged
+    /// `(k, stage)` with `stage` the tick's last stage.
+    RunTick = 4,
 }
 
 impl TickKind {
@@ -52,6 +56,7 @@ impl TickKind {
             1 => Some(Self::Stop),
             2 => Some(Self::Abort),
             3 => Some(Self::Connected),
+            4 => Some(Self::RunTick),
             _ => None,
         }
     }
@@ -123,6 +128,14 @@ impl WireTick {
         }
     }
 
+    /// The [`TickKind::RunTick`] message of every stage of `tick`, the last being `last_stage`.
+    pub fn whole_tick(tick: &Tick, last_stage: u32) -> Self {
+        Self {
+            kind: TickKind::RunTick as u32,
+            ..Self::round(tick, last_stage)
+        }
+    }
+
     /// The tick this message carries (its timing fields).
     pub fn tick(&self) -> Tick {
         Tick {
@@ -179,6 +192,10 @@ pub enum DoneKind {
     /// The agent saw `Stop` or `Abort` and leaves the run (sent by transports whose
     /// coordinator must keep its end open until every agent has had the message).
     Leaving = 3,
+    /// Per-tick protocol: the agent has waited a while for a neighbour's estimate tagged
+    /// `(k, stage)`. Only the coordinator's deadline reads it: an agent that is late and not
+    /// waiting is named before the agents that wait on it.
+    Waiting = 4,
 }
 
 impl DoneKind {
@@ -189,6 +206,7 @@ impl DoneKind {
             1 => Some(Self::Hello),
             2 => Some(Self::Ready),
             3 => Some(Self::Leaving),
+            4 => Some(Self::Waiting),
             _ => None,
         }
     }
@@ -288,6 +306,7 @@ mod tests {
             TickKind::Stop,
             TickKind::Abort,
             TickKind::Connected,
+            TickKind::RunTick,
         ] {
             assert_eq!(TickKind::from_u32(kind as u32), Some(kind));
         }
@@ -296,11 +315,12 @@ mod tests {
             DoneKind::Hello,
             DoneKind::Ready,
             DoneKind::Leaving,
+            DoneKind::Waiting,
         ] {
             assert_eq!(DoneKind::from_u32(kind as u32), Some(kind));
         }
-        assert_eq!(TickKind::from_u32(4), None);
-        assert_eq!(DoneKind::from_u32(4), None);
+        assert_eq!(TickKind::from_u32(5), None);
+        assert_eq!(DoneKind::from_u32(5), None);
     }
 
     #[test]
@@ -328,6 +348,9 @@ mod tests {
         assert_eq!(msg.kind(), Some(TickKind::Run));
         assert_eq!(msg.tick(), tick);
         assert_eq!(msg.tag(), Tag::new(12, 3));
+        let whole = WireTick::whole_tick(&tick, 3);
+        assert_eq!(whole.kind(), Some(TickKind::RunTick));
+        assert_eq!((whole.tick(), whole.tag()), (tick, Tag::new(12, 3)));
     }
 
     #[test]

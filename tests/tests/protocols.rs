@@ -1,0 +1,132 @@
+//! The per-tick protocol (one coordinator round per tick, the agents chaining a tick's stages
+//! among themselves) and the per-stage protocol (one coordinator round per stage) compute the
+//! same values: for both paper examples on two topologies, over iceoryx2 and over zenoh on
+//! loopback, the trajectory files of the two protocols are byte for byte the same, and equal
+//! to the last bit to `coordinator simulate`'s.
+
+use dptco_tests::*;
+use std::path::Path;
+
+/// Runs `scenario` (with `extra` flags) in process and under each protocol (with the
+/// `transport` flags), and compares every trajectory file.
+fn compare_protocols(scenario: &Path, extra: &[&str], transport: &[&str], name: &str) {
+    let sim = scratch(&format!("{name}-sim"));
+    simulate(scenario, &sim, extra);
+    let mut outs = Vec::new();
+    for protocol in ["per-stage", "per-tick"] {
+        let out = scratch(&format!("{name}-{protocol}"));
+        let mut flags: Vec<&str> = extra.iter().chain(transport).copied().collect();
+        flags.extend(["--protocol", protocol, "--quiet"]);
+        let o = launch(
+            scenario,
+            &out,
+            &run_id(&format!("{name}-{protocol}")),
+            &flags,
+        );
+        assert!(
+            o.status.success(),
+            "{protocol}: launch failed: {}",
+            String::from_utf8_lossy(&o.stderr)
+        );
+        let s = summary(&out);
+        assert_eq!(
+            s["protocol"], protocol,
+            "{protocol}: summary.json's protocol"
+        );
+        assert_eq!(
+            s["ticks"], s["scheduled_ticks"],
+            "{protocol}: the run did not finish"
+        );
+        assert_bit_identical(&sim, &out);
+        outs.push(out);
+    }
+    let ids: Vec<u64> = summary(&sim)["per_agent"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|a| a["id"].as_u64().unwrap())
+        .collect();
+    for id in ids {
+        let file = format!("agent-{id}.csv");
+        let bytes: Vec<Vec<u8>> = outs
+            .iter()
+            .map(|o| std::fs::read(o.join(&file)).unwrap())
+            .collect();
+        assert!(
+            bytes[0] == bytes[1],
+            "{name}: {file} differs between the protocols"
+        );
+    }
+}
+
+/// The ring of six.
+const RING: &[&str] = &[];
+/// Over zenoh on loopback.
+const ZENOH: &[&str] = &["--transport", "zenoh"];
+
+fn star6() -> String {
+    topology("star6").to_str().unwrap().to_owned()
+}
+
+#[test]
+fn example1_on_the_ring_is_the_same_under_both_protocols() {
+    compare_protocols(&scenario("paper-example1"), RING, &[], "proto-ex1-ring");
+}
+
+#[test]
+fn example1_on_the_star_is_the_same_under_both_protocols() {
+    let t = star6();
+    compare_protocols(
+        &scenario("paper-example1"),
+        &["--topology", &t, "--eps", "1e-3"],
+        &[],
+        "proto-ex1-star",
+    );
+}
+
+#[test]
+fn example2_on_the_ring_is_the_same_under_both_protocols() {
+    compare_protocols(
+        &scenario("paper-example2"),
+        &["--eps", "1e-2"],
+        &[],
+        "proto-ex2-ring",
+    );
+}
+
+#[test]
+fn example2_on_the_star_is_the_same_under_both_protocols() {
+    let t = star6();
+    compare_protocols(
+        &scenario("paper-example2"),
+        &["--topology", &t, "--eps", "1e-2"],
+        &[],
+        "proto-ex2-star",
+    );
+}
+
+#[test]
+fn example1_over_zenoh_is_the_same_under_both_protocols() {
+    compare_protocols(&scenario("paper-example1"), RING, ZENOH, "proto-zenoh-ex1");
+}
+
+#[test]
+fn example1_on_the_star_over_zenoh_is_the_same_under_both_protocols() {
+    let t = star6();
+    compare_protocols(
+        &scenario("paper-example1"),
+        &["--topology", &t, "--eps", "1e-3"],
+        ZENOH,
+        "proto-zenoh-ex1-star",
+    );
+}
+
+#[test]
+fn example2_over_zenoh_is_the_same_under_both_protocols() {
+    compare_protocols(
+        &scenario("paper-example2"),
+        &["--eps", "1e-2"],
+        ZENOH,
+        "proto-zenoh-ex2",
+    );
+}
