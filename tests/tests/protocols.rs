@@ -15,14 +15,11 @@ fn compare_protocols(scenario: &Path, extra: &[&str], transport: &[&str], name: 
     let mut outs = Vec::new();
     for protocol in ["per-stage", "per-tick"] {
         let out = scratch(&format!("{name}-{protocol}"));
+        // Run ids are at most 32 characters: the name, `s` or `t`, the test's own suffix.
+        let run = run_id(&format!("{name}-{}", &protocol[4..5]));
         let mut flags: Vec<&str> = extra.iter().chain(transport).copied().collect();
         flags.extend(["--protocol", protocol, "--quiet"]);
-        let o = launch(
-            scenario,
-            &out,
-            &run_id(&format!("{name}-{protocol}")),
-            &flags,
-        );
+        let o = launch(scenario, &out, &run, &flags);
         assert!(
             o.status.success(),
             "{protocol}: launch failed: {}",
@@ -70,7 +67,7 @@ fn star6() -> String {
 
 #[test]
 fn example1_on_the_ring_is_the_same_under_both_protocols() {
-    compare_protocols(&scenario("paper-example1"), RING, &[], "proto-ex1-ring");
+    compare_protocols(&scenario("paper-example1"), RING, &[], "pt-ex1-ring");
 }
 
 #[test]
@@ -80,7 +77,7 @@ fn example1_on_the_star_is_the_same_under_both_protocols() {
         &scenario("paper-example1"),
         &["--topology", &t, "--eps", "1e-3"],
         &[],
-        "proto-ex1-star",
+        "pt-ex1-star",
     );
 }
 
@@ -90,7 +87,7 @@ fn example2_on_the_ring_is_the_same_under_both_protocols() {
         &scenario("paper-example2"),
         &["--eps", "1e-2"],
         &[],
-        "proto-ex2-ring",
+        "pt-ex2-ring",
     );
 }
 
@@ -101,13 +98,13 @@ fn example2_on_the_star_is_the_same_under_both_protocols() {
         &scenario("paper-example2"),
         &["--topology", &t, "--eps", "1e-2"],
         &[],
-        "proto-ex2-star",
+        "pt-ex2-star",
     );
 }
 
 #[test]
 fn example1_over_zenoh_is_the_same_under_both_protocols() {
-    compare_protocols(&scenario("paper-example1"), RING, ZENOH, "proto-zenoh-ex1");
+    compare_protocols(&scenario("paper-example1"), RING, ZENOH, "pt-z-ex1");
 }
 
 #[test]
@@ -117,7 +114,7 @@ fn example1_on_the_star_over_zenoh_is_the_same_under_both_protocols() {
         &scenario("paper-example1"),
         &["--topology", &t, "--eps", "1e-3"],
         ZENOH,
-        "proto-zenoh-ex1-star",
+        "pt-z-ex1-star",
     );
 }
 
@@ -127,6 +124,6 @@ fn example2_over_zenoh_is_the_same_under_both_protocols() {
         &scenario("paper-example2"),
         &["--eps", "1e-2"],
         ZENOH,
-        "proto-zenoh-ex2",
+        "pt-z-ex2",
     );
 }
