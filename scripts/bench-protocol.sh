@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # The round protocols side by side (BENCHMARKS.md, 10): the per-tick latency of the per-stage
 # and the per-tick protocol on quadratic rings of N = 6, 24 and 96 agents (RK4; N = 6 the
-# shipped quadratic-ring6, N = 24 and 96 scaffolded, seed 1, --eps 0.5), over iceoryx2 at
+# shipped quadratic-ring6, N = 24 and 96 scaffolded, seed 1, --eps 0.99: their first ~1% of T, a few hundred ticks), over iceoryx2 at
 # full speed. Each (N, protocol) runs REPS times, the protocols alternating, all in one
 # invocation, so the ratios compare within one run of the script. The latency of a tick is
 # done_s - release_s of the coordinator's clock.csv; the table gives the median over the
@@ -53,7 +53,7 @@ launch() { # dir args...
 cases="6 24 96"
 for n in $cases; do
   extra=()
-  [ "$n" != 6 ] && extra=(--eps 0.5)
+  [ "$n" != 6 ] && extra=(--eps 0.99)
   for r in $(seq 1 "$reps"); do
     for p in per-stage per-tick; do
       launch "$out/n$n-$p-$r" --scenario "${scen[$n]}" --scheme rk4 --protocol "$p" "${extra[@]}"

@@ -19,12 +19,22 @@ fn recorded_varpi_tables_equal_the_trajectory_files() {
     assert_eq!(rec.header.dimension, 2);
     let s = summary(&out);
     let rounds = s["rounds"].as_u64().unwrap() as usize;
-    let ticks = rec
+    let clock = rec
         .records
         .iter()
         .filter(|r| matches!(r, WireRecord::Tick { .. }))
         .count();
-    assert_eq!(ticks, rounds + 2, "Connected, every round, Stop");
+    // One clock sample per coordinator round: a stage (per-stage) or a tick (per-tick).
+    let coordinator_rounds = match s["protocol"].as_str() {
+        Some("per-stage") => rounds,
+        Some("per-tick") => s["ticks"].as_u64().unwrap() as usize,
+        other => panic!("summary.json's protocol: {other:?}"),
+    };
+    assert_eq!(
+        clock,
+        coordinator_rounds + 2,
+        "Connected, every coordinator round, Stop"
+    );
     let tables = rec.varpi_tables();
     assert_eq!(tables.len(), 6);
     for (id, rows) in &tables {
