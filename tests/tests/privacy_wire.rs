@@ -375,7 +375,8 @@ fn check_the_wire(masked: bool) {
     let key_services = if masked { n } else { 0 };
     assert_eq!(
         attached,
-        format!("spy-attached {run} {}", 4 + n + key_services)
+        // Clock and done (pub/sub and event each), per agent an estimate and a wake-up service.
+        format!("spy-attached {run} {}", 4 + 2 * n + key_services)
     );
     for &id in &ids {
         let id_text = id.to_string();
