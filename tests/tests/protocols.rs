@@ -2,7 +2,8 @@
 //! among themselves) and the per-stage protocol (one coordinator round per stage) compute the
 //! same values: for both paper examples on two topologies, over iceoryx2 and over zenoh on
 //! loopback, the trajectory files of the two protocols are byte for byte the same, and equal
-//! to the last bit to `coordinator simulate`'s.
+//! to the last bit to `coordinator simulate`'s; so are they for Heun and Euler on the
+//! quadratic ring. The scenario's `[runtime] protocol` and the flag choose the protocol.
 
 use dptco_tests::*;
 use std::path::Path;
@@ -164,4 +165,18 @@ fn the_scenario_chooses_the_protocol_and_the_flag_overrides_it() {
     let stderr = String::from_utf8_lossy(&o.stderr);
     assert_eq!(o.status.code(), Some(2), "{stderr}");
     assert!(stderr.contains("--protocol"), "{stderr}");
+}
+
+/// The two-stage and one-stage schemes too: a tick of Heun chains two stages, a tick of Euler
+/// one (its only stage reads the estimates of the previous tick).
+#[test]
+fn heun_and_euler_are_the_same_under_both_protocols() {
+    for scheme in ["heun", "euler"] {
+        compare_protocols(
+            &scenario("quadratic-ring6"),
+            &["--scheme", scheme],
+            &[],
+            &format!("pt-{scheme}"),
+        );
+    }
 }
