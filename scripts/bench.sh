@@ -3,7 +3,7 @@
 # measurements (separate processes, repeated, medians), writes bench/results.json and prints
 # the tables. BENCHMARKS.md explains each figure.
 #
-# Usage: scripts/bench.sh [--quick] [--reps N] [--only round,scaling,accuracy,profile]
+# Usage: scripts/bench.sh [--quick] [--reps N] [--only round,auto,scaling,accuracy,profile]
 #   --quick   a short version (three repetitions, fewer configurations): about 8 minutes
 #   --only    re-run some sections and keep the others of an existing bench/results.json
 # Other work on the machine distorts the figures: a measurement during which other processes

@@ -3,11 +3,14 @@
 //! explains the figures.
 //!
 //! Sections: `round` (round cost at N = 6 against the floors, under each placement),
-//! `scaling` (N = 6 to 96), `accuracy` (time to accuracy), `profile` (where the time goes).
+//! `auto` (the default placement against every fixed one, every repetition), `scaling` (N = 6
+//! to 96), `accuracy` (time to accuracy), `profile` (where the time goes).
 
 use anyhow::{Context, Result};
 use clap::Parser;
-use dptco_bench::driver::{self, accuracy, profile, report, round, scaling, Ctx, Sample, Setup};
+use dptco_bench::driver::{
+    self, accuracy, auto, profile, report, round, scaling, Ctx, Sample, Setup,
+};
 use dptco_bench::measure;
 use dptco_bench::stats;
 use dptco_iox::placement;
@@ -26,7 +29,7 @@ struct Cli {
     /// Repetitions of every measurement (default 5, or 3 with --quick).
     #[arg(long)]
     reps: Option<usize>,
-    /// Only these sections (comma-separated: round, scaling, accuracy, profile); the others
+    /// Only these sections (comma-separated: round, auto, scaling, accuracy, profile); the others
     /// are kept from an existing results file.
     #[arg(long, value_delimiter = ',')]
     only: Vec<String>,
@@ -38,7 +41,7 @@ struct Cli {
     root: PathBuf,
 }
 
-const SECTIONS: [&str; 4] = ["round", "scaling", "accuracy", "profile"];
+const SECTIONS: [&str; 5] = ["round", "auto", "scaling", "accuracy", "profile"];
 
 fn main() -> ExitCode {
     match run(Cli::parse()) {
@@ -108,6 +111,9 @@ fn checks(results: &Value, default: Setup) -> Value {
         if let Some(us) = p["us_per_round"]["runtime-q6"]["median"].as_f64() {
             out.push(json!({"check": "runtime-q6 close to the 20 us one-core floor (<= 30 us)", "value": us, "pass": us <= 30.0}));
         }
+    }
+    if let Some(w) = results["auto"]["worst_ratio"].as_f64() {
+        out.push(json!({"check": "auto within 10% of the best placement in every repetition (auto/best <= 1.10)", "value": w, "pass": w <= 1.10}));
     }
     if let Some(points) = results["scaling"]["points"].as_array() {
         let n96 = points
@@ -214,6 +220,13 @@ fn run(cli: Cli) -> Result<()> {
         all.extend(f.samples.iter().cloned());
         results["round"] = serde_json::to_value(&f)?;
         save(&mut results, "round", &f.samples)?;
+    }
+    if selected.contains(&"auto") {
+        let f = auto::run(&ctx)?;
+        tables += &report::auto(&f);
+        all.extend(f.samples.iter().cloned());
+        results["auto"] = serde_json::to_value(&f)?;
+        save(&mut results, "auto", &f.samples)?;
     }
     if selected.contains(&"scaling") {
         let f = scaling::run(&ctx)?;

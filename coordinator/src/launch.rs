@@ -19,9 +19,10 @@ use crate::record::RECORDER_ATTACHED;
 use anyhow::{bail, Context, Result};
 use dptco_cli::transport::TransportKind;
 use dptco_cli::LogFormat;
-use dptco_formats::output::{self, RunRecord};
+use dptco_formats::output::{self, PlacementRecord, RunRecord};
 use dptco_formats::scenario::Scenario;
 use dptco_iox::placement::{self, Placement, Scheduling};
+use dptco_iox::probe;
 use dptco_protocol::transport::validate_run_id;
 use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
 use std::ffi::OsString;
@@ -72,11 +73,13 @@ pub fn run(args: &LaunchArgs, log_format: LogFormat) -> Result<()> {
         scenario.schedule().len() as u64,
         log_format == LogFormat::Json,
     );
+    let placed = Placed::choose(args, scenario.topology.n(), network.is_some())?;
     let runtime = tokio::runtime::Builder::new_current_thread()
         .enable_all()
         .build()?;
     let supervised = runtime.block_on(supervise(
         args,
+        &placed,
         &scenario,
         &run_id,
         &agent_bin,
@@ -89,6 +92,7 @@ pub fn run(args: &LaunchArgs, log_format: LogFormat) -> Result<()> {
     if let Err(e) = dptco_iox::cleanup_run(&run_id) {
         tracing::warn!("cleanup of run {run_id} failed: {e}");
     }
+    placed.record_in(&args.out);
     // An agent that was killed leaves its trajectory with a zero tail: cut it.
     for &id in scenario.topology.agents() {
         let path = args.out.join(output::csv_name(id));
@@ -128,6 +132,72 @@ pub fn run(args: &LaunchArgs, log_format: LogFormat) -> Result<()> {
         println!("outputs: {}", args.out.display());
     }
     Ok(())
+}
+
+/// Where the processes of a launch run: the cores, the placement, and its record for
+/// `summary.json`.
+struct Placed {
+    /// The resolved placement.
+    placement: Placement,
+    /// The run's cores ([`placement::run_cpus`]).
+    cpus: Vec<usize>,
+    /// What `summary.json` records of it.
+    record: PlacementRecord,
+}
+
+impl Placed {
+    /// Resolves `--placement`: `auto` over iceoryx2 on two cores or more from a handoff
+    /// probe (a few milliseconds, logged); over zenoh, whose processes are multi-threaded,
+    /// without one.
+    fn choose(args: &LaunchArgs, agents: usize, network: bool) -> Result<Placed> {
+        let cpus = placement::run_cpus().context("cannot read this process's cpu affinity")?;
+        let requested = args.placement;
+        let probe = if requested == Placement::Auto && !network {
+            probe::measure(&cpus, args.scheduling).context("the handoff probe failed")?
+        } else {
+            None
+        };
+        let resolved = if network {
+            requested.resolve_multi_threaded(agents)
+        } else {
+            requested.resolve_probed(agents, probe.as_ref())
+        };
+        match &probe {
+            Some(p) => tracing::info!(
+                same_core_us = format!("{:.2}", p.same_core_us),
+                cross_core_us = format!("{:.2}", p.cross_core_us),
+                agents,
+                one_core_round_us = placement::predicted_round_us(Placement::OneCore, agents, p)
+                    .map(|us| format!("{us:.1}")),
+                spread_round_us = placement::predicted_round_us(Placement::Spread, agents, p)
+                    .map(|us| format!("{us:.1}")),
+                "placement auto: handoff probe, {resolved} chosen"
+            ),
+            None => tracing::info!(agents, "placement {requested}: {resolved}"),
+        }
+        Ok(Placed {
+            placement: resolved,
+            cpus,
+            record: PlacementRecord {
+                requested: requested.name().to_owned(),
+                resolved: resolved.name().to_owned(),
+                probe_same_core_us: probe.map(|p| p.same_core_us),
+                probe_cross_core_us: probe.map(|p| p.cross_core_us),
+            },
+        })
+    }
+
+    /// Adds the placement to the run's `summary.json`, if the coordinator wrote one.
+    fn record_in(&self, out: &Path) {
+        let path = out.join(output::SUMMARY_FILE);
+        let Ok(mut record) = RunRecord::read(&path) else {
+            return;
+        };
+        record.placement = Some(self.record.clone());
+        if let Err(e) = output::write_summary(out, &record) {
+            tracing::warn!("cannot record the placement in {}: {e}", path.display());
+        }
+    }
 }
 
 /// What a launch over zenoh adds: the hub's endpoint and how the run key reaches the
@@ -437,6 +507,7 @@ impl Children {
 
 async fn supervise(
     args: &LaunchArgs,
+    placed: &Placed,
     scenario: &Scenario,
     run_id: &str,
     agent_bin: &Path,
@@ -455,12 +526,9 @@ async fn supervise(
         exits: exit_tx,
         kill: kill_rx,
         console: console.clone(),
-        placement: match network {
-            Some(_) => args.placement.resolve_multi_threaded(scenario.topology.n()),
-            None => args.placement.resolve(scenario.topology.n()),
-        },
+        placement: placed.placement,
         scheduling: args.scheduling,
-        cpus: placement::run_cpus().context("cannot read this process's cpu affinity")?,
+        cpus: placed.cpus.clone(),
         started: std::cell::Cell::new(0),
         env: network
             .and_then(|n| n.key_env.clone())

@@ -1,9 +1,12 @@
 //! `coordinator simulate`: the in-process simulator. Like `launch`, it claims its output
-//! directory first (`crate::output_dir`).
+//! directory first (`crate::output_dir`). Besides the trajectories and `summary.json` it
+//! writes `clock.csv`, the wall time of every tick (`release_s` the end of the previous tick,
+//! `done_s` the moment every agent completed this one; no pace columns).
 
 use crate::cli::SimulateArgs;
 use anyhow::{Context, Result};
 use dptco_formats::output::{self, AgentOutcome, RunRecord, TrajectoryWriter};
+use dptco_formats::pace::{self, TickTiming};
 use dptco_formats::scenario::Scenario;
 use dptco_privacy::masks::KeyPair;
 use dptco_protocol::simulate;
@@ -37,23 +40,50 @@ pub fn run(args: &SimulateArgs) -> Result<()> {
     } else {
         None
     };
-    let sim = simulate::run(&scenario, &privates, keys, |i, row| {
-        let id = privates[i].id;
-        let result = match &mut writers[i] {
-            Some(w) => w.write(row),
-            None => TrajectoryWriter::create(&args.out, id, row).and_then(|mut w| {
-                let r = w.write(row);
-                writers[i] = Some(w);
-                r
-            }),
-        };
-        if let Err(e) = result {
-            io_error.get_or_insert(e);
+    // The wall time of every tick, from the end of the previous one (the start for the
+    // first) to the moment every agent has completed it: the mathematics alone, `clock.csv`.
+    let schedule = scenario.schedule();
+    let mut timings: Vec<TickTiming> = Vec::with_capacity(schedule.len());
+    let mut previous_done = 0.0;
+    let after_tick = |_: &[&dptco_engine::engine::AgentEngine]| {
+        let done_s = started.elapsed().as_secs_f64();
+        if let Some(tick) = schedule.ticks.get(timings.len()) {
+            timings.push(TickTiming {
+                k: tick.k,
+                t: tick.t,
+                t_next: tick.t_next,
+                due_s: None,
+                release_s: previous_done,
+                done_s,
+                lateness_s: None,
+            });
         }
-    })?;
+        previous_done = done_s;
+    };
+    let (sim, _) = simulate::run_observed(
+        &scenario,
+        &privates,
+        keys,
+        |i, row| {
+            let id = privates[i].id;
+            let result = match &mut writers[i] {
+                Some(w) => w.write(row),
+                None => TrajectoryWriter::create(&args.out, id, row).and_then(|mut w| {
+                    let r = w.write(row);
+                    writers[i] = Some(w);
+                    r
+                }),
+            };
+            if let Err(e) = result {
+                io_error.get_or_insert(e);
+            }
+        },
+        after_tick,
+    )?;
     if let Some(e) = io_error {
         return Err(e).context("cannot write a trajectory file");
     }
+    pace::write_clock_log(&args.out, &timings)?;
     for w in writers.iter_mut().flatten() {
         w.finish()?;
     }

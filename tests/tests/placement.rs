@@ -1,5 +1,7 @@
 //! `coordinator launch --placement` and `--scheduling` reach every process of a run: each child
 //! starts on the cores and under the kernel policy asked for, as `/proc` shows while it runs.
+//! The default, `auto`, is decided by a handoff probe that the launch logs and records in
+//! `summary.json`.
 
 use dptco_tests::*;
 use std::path::PathBuf;
@@ -66,9 +68,9 @@ fn run_children(run: &str) -> Vec<i32> {
 }
 
 /// Starts a long run with `extra`, waits until its seven processes exist, returns what
-/// `/proc` says of each (policy, cores), then interrupts the launcher and checks that
-/// nothing of the run remains.
-fn observe(label: &str, extra: &[&str]) -> Vec<(i32, Vec<usize>)> {
+/// `/proc` says of each (policy, cores) and the launcher's log, then interrupts the launcher
+/// and checks that nothing of the run remains.
+fn observe(label: &str, extra: &[&str]) -> (Vec<(i32, Vec<usize>)>, String) {
     let run = run_id(label);
     let out: PathBuf = scratch(label);
     let mut args = vec!["--max-step", "0.002"];
@@ -88,7 +90,8 @@ fn observe(label: &str, extra: &[&str]) -> Vec<(i32, Vec<usize>)> {
         }
     });
     signal(launcher.id() as i32, libc::SIGINT);
-    let status = launcher.wait().unwrap();
+    let output = launcher.wait_with_output().unwrap();
+    let status = output.status;
     assert!(
         started,
         "{label}: the run's seven processes never all appeared"
@@ -107,25 +110,51 @@ fn observe(label: &str, extra: &[&str]) -> Vec<(i32, Vec<usize>)> {
         Vec::<PathBuf>::new(),
         "{label}: files left"
     );
-    seen
+    (seen, String::from_utf8_lossy(&output.stderr).into_owned())
+}
+
+/// The placement the launcher's log says `auto` chose (`placement auto: handoff probe,
+/// <placement> chosen`).
+fn auto_choice_in(log: &str) -> Option<String> {
+    log.lines().find_map(|l| {
+        let (_, rest) = l.split_once("placement auto: handoff probe, ")?;
+        Some(rest.split_whitespace().next()?.to_owned())
+    })
 }
 
 #[test]
 fn launch_puts_every_process_on_the_cores_and_policy_asked_for() {
     let allowed = cpus_of("self");
 
-    // Defaults at N = 6: auto placement (one core) and SCHED_BATCH.
-    let default = observe("placement-default", &[]);
-    let core = &default[0].1;
+    // One core, SCHED_BATCH (the default policy).
+    let (one, _) = observe("placement-one-core", &["--placement", "one-core"]);
+    let core = &one[0].1;
     assert_eq!(core.len(), 1, "the coordinator is not pinned: {core:?}");
     assert!(allowed.contains(&core[0]));
-    for (i, (policy, cpus)) in default.iter().enumerate() {
+    for (i, (policy, cpus)) in one.iter().enumerate() {
         assert_eq!(*policy, SCHED_BATCH, "process {i} of the run");
         assert_eq!(cpus, core, "process {i} is not on the run's core");
     }
 
+    // The default, auto: the processes are where the logged choice puts them.
+    let (default, log) = observe("placement-default", &[]);
+    let chosen = if allowed.len() >= 2 {
+        auto_choice_in(&log).unwrap_or_else(|| panic!("no probe in the launch's log: {log}"))
+    } else {
+        "one-core".to_owned()
+    };
+    for (i, (policy, cpus)) in default.iter().enumerate() {
+        assert_eq!(*policy, SCHED_BATCH, "process {i} of the run");
+        match chosen.as_str() {
+            "one-core" => assert_eq!(cpus, &default[0].1, "process {i}: {chosen}"),
+            "spread" => assert_eq!(cpus.len(), 1, "process {i}: {chosen}"),
+            "scheduler" => assert_eq!(cpus, &allowed, "process {i}: {chosen}"),
+            other => panic!("unknown placement {other:?} in the log: {log}"),
+        }
+    }
+
     // Spread over the cores, kernel default policy: process k on core k mod cores.
-    let spread = observe(
+    let (spread, _) = observe(
         "placement-spread",
         &["--placement", "spread", "--scheduling", "normal"],
     );
@@ -140,9 +169,68 @@ fn launch_puts_every_process_on_the_cores_and_policy_asked_for() {
     }
 
     // Left to the scheduler: every allowed core.
-    let free = observe("placement-scheduler", &["--placement", "scheduler"]);
+    let (free, _) = observe("placement-scheduler", &["--placement", "scheduler"]);
     for (i, (policy, cpus)) in free.iter().enumerate() {
         assert_eq!(*policy, SCHED_BATCH, "process {i} of the run");
         assert_eq!(cpus, &allowed, "process {i} was pinned");
     }
+}
+
+#[test]
+fn a_launch_records_its_placement_and_the_probe_that_chose_it() {
+    let allowed = cpus_of("self");
+    let sc = scenario("quadratic-ring6");
+
+    // The default: auto, decided by the probe (two cores or more).
+    let out = scratch("placement-record-auto");
+    let o = launch(&sc, &out, &run_id("placerec"), &["--quiet"]);
+    let log = String::from_utf8_lossy(&o.stderr);
+    assert!(o.status.success(), "{log}");
+    let placed = &summary(&out)["placement"];
+    assert_eq!(placed["requested"], "auto", "{placed}");
+    let resolved = placed["resolved"].as_str().unwrap().to_owned();
+    assert!(
+        ["one-core", "spread", "scheduler"].contains(&resolved.as_str()),
+        "{placed}"
+    );
+    if allowed.len() >= 2 {
+        for key in ["probe_same_core_us", "probe_cross_core_us"] {
+            let us = placed[key].as_f64().unwrap_or(f64::NAN);
+            assert!(us.is_finite() && us > 0.0, "{key}: {placed}");
+        }
+        // The log names the two costs and the same choice.
+        assert_eq!(
+            auto_choice_in(&log).as_deref(),
+            Some(resolved.as_str()),
+            "{log}"
+        );
+        let line = log
+            .lines()
+            .find(|l| l.contains("placement auto: handoff probe"))
+            .unwrap();
+        assert!(
+            line.contains("same_core_us") && line.contains("cross_core_us"),
+            "{line}"
+        );
+    } else {
+        assert_eq!(resolved, "one-core", "{placed}");
+        assert!(placed["probe_same_core_us"].is_null(), "{placed}");
+    }
+    // The analysis keeps the record's other keys.
+    assert!(summary(&out)["max_varpi_error"].is_number());
+
+    // A placement asked for is used as it is, and nothing is probed.
+    let out = scratch("placement-record-spread");
+    let o = launch(
+        &sc,
+        &out,
+        &run_id("placerec"),
+        &["--quiet", "--placement", "spread"],
+    );
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let placed = &summary(&out)["placement"];
+    assert_eq!(placed["requested"], "spread", "{placed}");
+    assert_eq!(placed["resolved"], "spread", "{placed}");
+    assert!(placed["probe_same_core_us"].is_null(), "{placed}");
+    assert!(placed["probe_cross_core_us"].is_null(), "{placed}");
 }

@@ -8,6 +8,7 @@
 //! flagged.
 
 pub mod accuracy;
+pub mod auto;
 pub mod profile;
 pub mod report;
 pub mod round;
@@ -152,6 +153,7 @@ impl Ctx {
                     agent_memory: outcome.agent_memory,
                     usage: done.usage,
                     busy: false,
+                    probe_us: None,
                     out: None,
                 })
             }
@@ -180,12 +182,20 @@ impl Ctx {
                     let _ = std::fs::remove_dir_all(&dir);
                 }
                 let agents = summary["agents"].as_u64().unwrap_or(0) as usize;
+                let placed = &summary["placement"];
+                let probe_us = match (
+                    placed["probe_same_core_us"].as_f64(),
+                    placed["probe_cross_core_us"].as_f64(),
+                ) {
+                    (Some(same), Some(cross)) => Some([same, cross]),
+                    _ => None,
+                };
                 Ok(Sample {
                     program: program.label(),
-                    placement: if launch {
-                        placement.resolve(agents).name().to_owned()
-                    } else {
-                        "in-process".to_owned()
+                    placement: match placed["resolved"].as_str() {
+                        _ if !launch => "in-process".to_owned(),
+                        Some(resolved) => resolved.to_owned(),
+                        None => placement.resolve(agents).name().to_owned(),
                     },
                     scheduling: scheduling.name().to_owned(),
                     agents,
@@ -196,6 +206,7 @@ impl Ctx {
                     agent_memory,
                     usage: done.usage,
                     busy: false,
+                    probe_us,
                     out: keep.then_some(out),
                 })
             }
@@ -330,6 +341,10 @@ pub struct Sample {
     pub usage: Usage,
     /// Other work used more than the threshold share of the CPU during this sample.
     pub busy: bool,
+    /// A launch under `--placement auto`: its handoff probe, microseconds per same-core and
+    /// per cross-core wake-up (`summary.json`, `placement`).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub probe_us: Option<[f64; 2]>,
     /// Output directory, when kept.
     #[serde(skip)]
     pub out: Option<PathBuf>,

@@ -1,6 +1,7 @@
 //! The tables `dptco-bench` prints.
 
 use super::accuracy::AccuracyFigures;
+use super::auto::{AutoFigures, FIXED};
 use super::profile::ProfileFigures;
 use super::round::RoundFigures;
 use super::scaling::ScalingFigures;
@@ -56,7 +57,10 @@ pub fn round(f: &RoundFigures, default: Setup) -> String {
         }
         let _ = writeln!(o);
     }
-    let _ = writeln!(o, "(* the launcher's default)");
+    let _ = writeln!(
+        o,
+        "(* auto's choice without a probe; section auto measures auto itself)"
+    );
     let _ = writeln!(o, "ratios (per repetition, median [min-max]):");
     if let Some(first) = f.placements.first() {
         for name in first.ratios.keys() {
@@ -87,6 +91,40 @@ pub fn round(f: &RoundFigures, default: Setup) -> String {
             );
         }
     }
+    o
+}
+
+/// Section `auto`: every repetition's row.
+pub fn auto(f: &AutoFigures) -> String {
+    let mut o = String::new();
+    let _ = writeln!(
+        o,
+        "\n== The default placement (auto) against each placement; microseconds per round"
+    );
+    let _ = write!(
+        o,
+        "{:<15} {:>3} {:>3} {:>9} {:<10} {:>13}",
+        "program", "N", "rep", "auto", "-> chosen", "probe same/x"
+    );
+    for p in FIXED {
+        let _ = write!(o, " {:>9}", p.name());
+    }
+    let _ = writeln!(o, " {:<10} {:>9}", "best", "auto/best");
+    for r in &f.rows {
+        let probe = r
+            .probe_us
+            .map_or("-".to_owned(), |[a, b]| format!("{a:.1}/{b:.1}"));
+        let _ = write!(
+            o,
+            "{:<15} {:>3} {:>3} {:>9.1} {:<10} {:>13}",
+            r.program, r.agents, r.rep, r.auto_us, r.resolved, probe
+        );
+        for us in &r.fixed_us {
+            let _ = write!(o, " {us:>9.1}");
+        }
+        let _ = writeln!(o, " {:<10} {:>9.2}", r.best, r.ratio_to_best);
+    }
+    let _ = writeln!(o, "worst auto/best: {:.2}", f.worst_ratio);
     o
 }
 

@@ -472,6 +472,28 @@ pub struct RunRecord {
     /// `hold`: the ticks of the hold phase (counted in `scheduled_ticks`).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub hold_ticks: Option<usize>,
+    /// `coordinator launch`: where the run's processes ran and why (absent in-process and
+    /// from `coordinator run` alone).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub placement: Option<PlacementRecord>,
+}
+
+/// How a launch placed its processes: the placement asked for, the one used, and the handoff
+/// probe that decided `auto` (absent when nothing was measured: another placement was asked
+/// for, the run had one core, or its processes are multi-threaded).
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+pub struct PlacementRecord {
+    /// `--placement` as given (`auto`, `one-core`, `spread`, `scheduler`).
+    pub requested: String,
+    /// The placement the processes got.
+    pub resolved: String,
+    /// Microseconds per wake-up between two threads on the run's first core (`null`: not
+    /// measured).
+    #[serde(default)]
+    pub probe_same_core_us: Option<f64>,
+    /// Microseconds per wake-up between threads on the run's first and second cores.
+    #[serde(default)]
+    pub probe_cross_core_us: Option<f64>,
 }
 
 fn stop_policy() -> String {
@@ -518,6 +540,7 @@ impl RunRecord {
             end_policy: scenario.spec.end.policy.name().to_string(),
             hold_until: hold.and_then(|(until, _)| until),
             hold_ticks: hold.map(|(_, ticks)| ticks),
+            placement: None,
         }
     }
 

@@ -1,6 +1,6 @@
 //! dptco over iceoryx2: the same-host transport of the round protocol (zero-copy shared
 //! memory), an observer of the wire, the cleanup of a run, and where a run's processes are
-//! placed ([`placement`]).
+//! placed ([`placement`], calibrated by the handoff [`probe`]).
 //!
 //! One run is one coordinator process and `N` agent processes. Every run lives in its own
 //! iceoryx2 domain (the config prefix derived from the run id, see [`iceoryx_config`]), so runs
@@ -95,7 +95,7 @@
 //!
 //! # Modules
 //!
-//! All but [`placement`] are private; their public items are re-exported here.
+//! All but [`placement`] and [`probe`] are private; their public items are re-exported here.
 //!
 //! - `names`: the run's domain, the service variant [`Svc`], node and service names, sizes;
 //! - `error`: [`IpcError`];
@@ -137,6 +137,7 @@ mod names;
 mod observer;
 pub mod placement;
 mod ports;
+pub mod probe;
 mod runs;
 mod services;
 mod transport;

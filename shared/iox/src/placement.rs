@@ -18,17 +18,71 @@
 use clap::ValueEnum;
 use std::io;
 
-/// Largest number of agents for which [`Placement::Auto`] keeps a run on one core. Measured
-/// on a 2-core VM (`BENCHMARKS.md`, placement): one core is fastest at 6 agents (by a third),
-/// one core and spreading tie at 12, and spreading wins from 24 on, where a round has enough
-/// agents running in parallel to pay for its cross-core wake-ups.
+/// Largest number of agents for which [`Placement::Auto`] keeps a run on one core when it
+/// cannot measure ([`Placement::resolve`]: no probe, as for a run given one core). Measured on
+/// an idle 2-core VM (`BENCHMARKS.md`, placement): one core is fastest at 6 agents, one core
+/// and spreading tie at 12, and spreading wins from 24 on.
 pub const AUTO_ONE_CORE_MAX_AGENTS: usize = 16;
+
+/// The work of one process in one round besides its wake-up, in microseconds, for the round
+/// cost model of [`auto_choice`]: the runtime's round at N = 6 under `one-core/batch` minus
+/// the bare wake-ups of the same seven processes (`handoff`), per process (`BENCHMARKS.md`,
+/// sections 1 and 2: (47.1 - 18.0) / 7).
+pub const ROUND_WORK_US: f64 = 4.0;
+
+/// Below this ratio of a cross-core to a same-core wake-up [`auto_choice`] leaves a run that
+/// does not stay on one core to the scheduler rather than pinning it: a cheap cross-core
+/// wake-up means that the other core is not idle but running other work, which a pinned
+/// process cannot move away from (`BENCHMARKS.md`, placement).
+pub const BUSY_CROSS_RATIO: f64 = 2.0;
+
+/// The round cost the model of [`auto_choice`] predicts for `placement` (one-core or spread)
+/// with `agents` agents, in microseconds, from the probe's two wake-up costs.
+///
+/// - one core: the `N + 1` processes of a round run one after the other, each with a same-core
+///   wake-up and its work: `(N + 1) (same + work)`;
+/// - spread: the processes alternate between two cores, so each core runs half of the chain,
+///   and the far half starts and ends with a cross-core wake-up:
+///   `2 cross + ceil((N + 1) / 2) (same + work)`.
+///
+/// `None` for the placements it does not model (the scheduler's, and `auto` itself).
+pub fn predicted_round_us(
+    placement: Placement,
+    agents: usize,
+    probe: &crate::probe::HandoffProbe,
+) -> Option<f64> {
+    let processes = (agents + 1) as f64;
+    let per_process = probe.same_core_us + ROUND_WORK_US;
+    match placement {
+        Placement::OneCore => Some(processes * per_process),
+        Placement::Spread => {
+            Some(2.0 * probe.cross_core_us + (agents + 1).div_ceil(2) as f64 * per_process)
+        }
+        Placement::Scheduler | Placement::Auto => None,
+    }
+}
+
+/// The placement [`Placement::Auto`] chooses for `agents` agents from a handoff probe: one core
+/// where the model of [`predicted_round_us`] says it beats spreading; otherwise `spread` where
+/// a cross-core wake-up costs at least [`BUSY_CROSS_RATIO`] same-core ones (an idle other core,
+/// whose wake-ups the pinned chain pays once per round), and the scheduler where it costs less
+/// (the cores are busy with other work).
+pub fn auto_choice(agents: usize, probe: &crate::probe::HandoffProbe) -> Placement {
+    let cost = |p| predicted_round_us(p, agents, probe).unwrap_or(f64::INFINITY);
+    if cost(Placement::OneCore) <= cost(Placement::Spread) {
+        Placement::OneCore
+    } else if probe.cross_core_us >= BUSY_CROSS_RATIO * probe.same_core_us {
+        Placement::Spread
+    } else {
+        Placement::Scheduler
+    }
+}
 
 /// Which cores the processes of a run run on.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Default, ValueEnum)]
 pub enum Placement {
-    /// [`Placement::OneCore`] for runs of up to [`AUTO_ONE_CORE_MAX_AGENTS`] agents,
-    /// [`Placement::Spread`] for larger ones ([`Placement::resolve`]).
+    /// Chosen at launch from a short handoff probe ([`crate::probe`], [`auto_choice`]);
+    /// without one (a single core), [`Placement::resolve`].
     #[default]
     Auto,
     /// Every process of the run on the same core (the first of [`run_cpus`]): rounds cost
@@ -52,13 +106,28 @@ impl Placement {
         }
     }
 
-    /// The placement a run of `agents` agents gets: [`Placement::Auto`] decided, every other
-    /// placement as it is.
+    /// The placement a run of `agents` agents gets without a probe: [`Placement::Auto`] is
+    /// [`Placement::OneCore`] up to [`AUTO_ONE_CORE_MAX_AGENTS`] agents and
+    /// [`Placement::Spread`] above; every other placement as it is. A launch with two cores or
+    /// more uses [`Placement::resolve_probed`] instead.
     pub fn resolve(self, agents: usize) -> Placement {
         match self {
             Self::Auto if agents <= AUTO_ONE_CORE_MAX_AGENTS => Self::OneCore,
             Self::Auto => Self::Spread,
             other => other,
+        }
+    }
+
+    /// The placement a run of `agents` agents gets given a handoff probe (`None`: no probe,
+    /// [`Placement::resolve`]): [`Placement::Auto`] decided by [`auto_choice`].
+    pub fn resolve_probed(
+        self,
+        agents: usize,
+        probe: Option<&crate::probe::HandoffProbe>,
+    ) -> Placement {
+        match (self, probe) {
+            (Self::Auto, Some(p)) => auto_choice(agents, p),
+            (other, _) => other.resolve(agents),
         }
     }
 
@@ -280,6 +349,70 @@ mod tests {
     }
 
     use super::*;
+    use crate::probe::HandoffProbe;
+
+    /// The probe of an idle 2-core VM (BENCHMARKS.md, section 2: a same-core hop of 2.6 us,
+    /// a cross-core one of 33 us) and of a busy one (issue measurements: 8.7 and 10.6 us).
+    const IDLE: HandoffProbe = HandoffProbe {
+        same_core_us: 2.6,
+        cross_core_us: 33.0,
+    };
+    const BUSY: HandoffProbe = HandoffProbe {
+        same_core_us: 8.7,
+        cross_core_us: 10.6,
+    };
+
+    #[test]
+    fn the_cost_model_counts_the_chain_of_wake_ups() {
+        let p = HandoffProbe {
+            same_core_us: 1.0,
+            cross_core_us: 10.0,
+        };
+        let per = 1.0 + ROUND_WORK_US;
+        // Seven processes on one core: seven hops and seven pieces of work.
+        assert_eq!(
+            predicted_round_us(Placement::OneCore, 6, &p),
+            Some(7.0 * per)
+        );
+        // Spread: two cross-core wake-ups, and four of the seven processes on the longer core.
+        assert_eq!(
+            predicted_round_us(Placement::Spread, 6, &p),
+            Some(20.0 + 4.0 * per)
+        );
+        assert_eq!(predicted_round_us(Placement::Scheduler, 6, &p), None);
+        assert_eq!(predicted_round_us(Placement::Auto, 6, &p), None);
+    }
+
+    #[test]
+    fn auto_follows_the_probe() {
+        // Idle: one core for small runs, spreading once the halves of a round pay for the
+        // two cross-core wake-ups.
+        assert_eq!(auto_choice(6, &IDLE), Placement::OneCore);
+        assert_eq!(auto_choice(12, &IDLE), Placement::OneCore);
+        assert_eq!(auto_choice(24, &IDLE), Placement::Spread);
+        assert_eq!(auto_choice(96, &IDLE), Placement::Spread);
+        // Busy: a dear same-core hop and a cheap cross-core one; pinning cannot dodge the
+        // other work, the scheduler can.
+        assert_eq!(auto_choice(6, &BUSY), Placement::Scheduler);
+        assert_eq!(auto_choice(96, &BUSY), Placement::Scheduler);
+        // Once one core loses, it loses for every larger run.
+        for probe in [IDLE, BUSY] {
+            let first_not_one_core = (1..200)
+                .find(|&n| auto_choice(n, &probe) != Placement::OneCore)
+                .unwrap();
+            assert!((first_not_one_core..400).all(|n| auto_choice(n, &probe) != Placement::OneCore));
+        }
+        // The probe decides `auto` only.
+        for p in [Placement::OneCore, Placement::Spread, Placement::Scheduler] {
+            assert_eq!(p.resolve_probed(6, Some(&BUSY)), p);
+        }
+        assert_eq!(
+            Placement::Auto.resolve_probed(6, Some(&BUSY)),
+            Placement::Scheduler
+        );
+        assert_eq!(Placement::Auto.resolve_probed(6, None), Placement::OneCore);
+        assert_eq!(Placement::Auto.resolve_probed(96, None), Placement::Spread);
+    }
 
     #[test]
     fn the_scheduling_policy_is_set_in_the_child() {
