@@ -10,7 +10,9 @@
 //!
 //! The pre-flight also refuses a generator step outside the scheme's stability region
 //! (`dptco_formats::stability`), and before the run is created the launcher removes the
-//! leftovers of dead runs (`crate::clean`).
+//! leftovers of dead runs (`crate::clean`). Under `--placement auto` it then runs the handoff
+//! probe (`dptco_iox::probe`) and places the processes by `dptco_iox::placement::auto_choice`;
+//! the choice is logged and, after the run, recorded in `summary.json` (`placement`).
 
 use crate::analysis;
 use crate::cli::LaunchArgs;
@@ -505,6 +507,8 @@ impl Children {
     }
 }
 
+// Each argument is one piece of the launch decided in `run` before the runtime starts.
+#[allow(clippy::too_many_arguments)]
 async fn supervise(
     args: &LaunchArgs,
     placed: &Placed,

@@ -75,7 +75,7 @@ fn observe(label: &str, extra: &[&str]) -> (Vec<(i32, Vec<usize>)>, String) {
     let out: PathBuf = scratch(label);
     let mut args = vec!["--max-step", "0.002"];
     args.extend_from_slice(extra);
-    let mut launcher = spawn_launch(&scenario("quadratic-ring6"), &out, &run, &args);
+    let launcher = spawn_launch(&scenario("quadratic-ring6"), &out, &run, &args);
     let mut seen = Vec::new();
     let started = wait_until(Duration::from_secs(30), || {
         let pids = run_children(&run);

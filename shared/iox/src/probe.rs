@@ -10,15 +10,23 @@
 //! The stand-in for the run's wake-up is the one the runtime's notifications ride on: a Unix
 //! datagram socket, one byte per wake-up, the receiver blocked in the kernel. Both threads run
 //! under the run's scheduling policy and are pinned, to one core or to two. Each setting is
-//! measured [`TRIALS`] times, interleaved, and the median kept.
+//! measured [`TRIALS`] times, interleaved, and the median kept; a trial times up to
+//! [`ROUND_TRIPS`] round trips, fewer once it has taken 5 ms, so the whole probe stays within
+//! a few tens of milliseconds even where a wake-up takes milliseconds.
 
 use crate::placement::{pin_self, schedule_self, Scheduling};
 use std::io;
 use std::os::unix::net::UnixDatagram;
 use std::time::{Duration, Instant};
 
-/// Round trips timed per trial (two wake-ups each).
+/// Round trips timed per trial (two wake-ups each), at most.
 pub const ROUND_TRIPS: usize = 50;
+/// A trial stops early once it has taken this long (and at least [`MIN_ROUND_TRIPS`]): on a
+/// loaded machine a cross-core wake-up can wait milliseconds behind other work, and the probe
+/// must stay short.
+const TRIAL_BUDGET: Duration = Duration::from_millis(5);
+/// Round trips a trial times at least.
+const MIN_ROUND_TRIPS: usize = 3;
 /// Round trips before the timed ones (the threads' first wake-ups migrate and fault in).
 const WARM_UP: usize = 10;
 /// Trials per setting; the median is kept.
@@ -80,20 +88,22 @@ fn ping_pong(timer_cpu: usize, echo_cpu: usize, scheduling: Scheduling) -> io::R
             near.recv(&mut byte)?;
             Ok(())
         };
-        let timed = (|| -> io::Result<Duration> {
+        let timed = (|| -> io::Result<(Duration, usize)> {
             for _ in 0..WARM_UP {
                 round_trip()?;
             }
             let start = Instant::now();
-            for _ in 0..ROUND_TRIPS {
+            let mut done = 0;
+            while done < ROUND_TRIPS && (done < MIN_ROUND_TRIPS || start.elapsed() < TRIAL_BUDGET) {
                 round_trip()?;
+                done += 1;
             }
-            Ok(start.elapsed())
+            Ok((start.elapsed(), done))
         })();
         // Always release the partner, even after a failure.
         let _ = near.send(&[0]);
-        let elapsed = timed?;
-        Ok(elapsed.as_secs_f64() * 1e6 / (2 * ROUND_TRIPS) as f64)
+        let (elapsed, done) = timed?;
+        Ok(elapsed.as_secs_f64() * 1e6 / (2 * done) as f64)
     });
     let us = join(timer)?;
     join(echo)?;
