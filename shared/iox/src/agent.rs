@@ -610,7 +610,7 @@ impl AgentPort for AgentLink {
 
     /// Tells the coordinator that this agent waits for a neighbour's estimate tagged `tag`.
     fn report_waiting(&mut self, tag: Tag) -> Result<(), IpcError> {
-        self.send_done(DoneKind::Waiting, tag, Done::STATUS_OK)
+        self.send_done(DoneKind::Waiting, tag, Done::STATUS_OK, 0.0)
     }
 
     /// Reports round `tag` to the coordinator with `status` ([`Done::STATUS_OK`] or an error

@@ -515,7 +515,7 @@ mod tests {
         assert_eq!(out, vec![vec![11.0], vec![12.0]]);
         // Agent 0 reports the tick; agent 1 waits; agent 2 is the one late.
         agents[0]
-            .report_done(Tag::new(0, 1), Done::STATUS_OK)
+            .report_done(Tag::new(0, 1), Done::STATUS_OK, 0.0)
             .unwrap();
         agents[1].report_waiting(Tag::new(0, 1)).unwrap();
         let err = c.wait_round(Tag::new(0, 1), Instant::now()).unwrap_err();
