@@ -1,7 +1,10 @@
 #!/usr/bin/env bash
 # Real time (BENCHMARKS.md, 8): how close to T a run keeps real time, and what a tick costs.
 #
-# Usage: scripts/bench-pace.sh [--out DIR] [--no-zenoh]
+# Usage: scripts/bench-pace.sh [--out DIR] [--no-zenoh] [--protocol per-tick|per-stage] [--only-paced]
+#
+# --protocol passes the round protocol to every launch (default: launch's own default);
+# --only-paced runs part 1 alone.
 #
 # 1. Example 1 paced in real time (--pace realtime) at T = 1 s and T = 10 s
 #    (--prescribed-time), RK4 and Heun (--scheme), over iceoryx2 and over zenoh on loopback:
@@ -11,19 +14,23 @@
 #    (max_step / k)(T - t) >= L, that is up to eps = k L / (max_step T).
 # 2. The tick latency against T - t of both paper examples at full speed over iceoryx2, by
 #    decade of T - t (clock.csv).
-# 3. The tick latency of the per-stage protocol on quadratic rings of N = 6, 24 and 96 agents
-#    (scaffolded, seed 1, --eps 0.5 for N > 6).
+# 3. The tick latency of the round protocol (launch's default, or --protocol) on quadratic
+#    rings of N = 6, 24 and 96 agents (scaffolded, seed 1, --eps 0.5 for N > 6).
 # Every run of one invocation is made one after the other, so the table compares within one
 # run of the script. Prints markdown tables (scripts/pace_table.py).
 set -euo pipefail
 root="$(cd "$(dirname "$0")/.." && pwd)"
 out="${TMPDIR:-/tmp}/dptco-bench-pace"
 zenoh=1
+protocol=()
+only_paced=0
 while [ $# -gt 0 ]; do
   case "$1" in
     --out) out="$2"; shift 2 ;;
     --no-zenoh) zenoh=0; shift ;;
-    -h|--help) sed -n '2,18p' "$0"; exit 0 ;;
+    --protocol) protocol=(--protocol "$2"); shift 2 ;;
+    --only-paced) only_paced=1; shift ;;
+    -h|--help) sed -n '2,21p' "$0"; exit 0 ;;
     *) echo "bench-pace.sh: unknown argument '$1' (see --help)" >&2; exit 2 ;;
   esac
 done
@@ -35,7 +42,7 @@ mkdir -p "$out"
 echo "load average before: $(cut -d' ' -f1-3 /proc/loadavg)"
 launch() { # dir args...
   local dir="$1"; shift
-  "$coordinator" launch --out "$dir" --force --quiet "$@" >"$dir.log" 2>&1 || echo "failed: $dir (see $dir.log)" >&2
+  "$coordinator" launch --out "$dir" --force --quiet ${protocol[@]+"${protocol[@]}"} "$@" >"$dir.log" 2>&1 || echo "failed: $dir (see $dir.log)" >&2
 }
 transports=iceoryx2
 [ "$zenoh" = 1 ] && transports="iceoryx2 zenoh"
@@ -47,6 +54,11 @@ for tr in $transports; do
     done
   done
 done
+if [ "$only_paced" = 1 ]; then
+  echo "load average after: $(cut -d' ' -f1-3 /proc/loadavg)"
+  python3 "$root/scripts/pace_table.py" "$out"
+  exit 0
+fi
 for ex in 1 2; do
   launch "$out/ex$ex-asfast" --scenario "$root/scenarios/paper-example$ex"
 done

@@ -5,7 +5,8 @@
 #   scripts/test.sh [--long] [cargo test arguments...]
 #
 # --long also runs the tests marked #[ignore] as long (the 20-kill-point fault test of
-# tests/tests/reliability_faults.rs); CI runs with --long.
+# tests/tests/reliability_faults.rs), but not the benchmarks named benchmark_*; CI runs with
+# --long.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 long=0
@@ -22,7 +23,8 @@ done
 if [ "$long" = 1 ]; then
   # Test-binary arguments follow `--`; add one unless the caller already did.
   [ "$separator" = 0 ] && args+=("--")
-  args+=("--include-ignored")
+  # Benchmarks (tests named benchmark_*) are ignored too, but they measure, not test.
+  args+=("--include-ignored" "--skip" "benchmark_")
 fi
 cargo build --release --workspace --bins
 cargo test --release --workspace ${args[@]+"${args[@]}"}

@@ -400,9 +400,10 @@ fn bad_step_tolerances_and_schemes_are_refused_naming_the_field() {
 
 /// The rounds an adaptive schedule and a fixed RK4 schedule need for the same whole-path
 /// accuracy (BENCHMARKS.md): `cargo test --release -p dptco-tests --test adaptive --
-/// --ignored --nocapture benchmark`.
+/// --ignored --nocapture benchmark`. Ignored, and skipped by `scripts/test.sh --long` (it takes
+/// about half an hour): a benchmark, not a test of the build.
 #[test]
-#[ignore]
+#[ignore = "benchmark (about half an hour): BENCHMARKS.md section 10; scripts/test.sh --long skips it"]
 fn benchmark_rounds_at_equal_accuracy() {
     let quadratic = scaffolded_quadratic("adaptive-bench-scaffold");
     let cases: [(&str, PathBuf, Option<f64>); 3] = [

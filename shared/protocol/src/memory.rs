@@ -11,8 +11,7 @@ use crate::neighbours::{Missing, NeighbourBuffer, Offered};
 use crate::tag::Tag;
 use crate::transport::{
     deadline_missed, worst_norm, AgentPort, Command, ConfigError, CoordinatorPort, LinkOptions,
-    RoundError,
-    RunConfig, Transport, KEY_LEN,
+    RoundError, RunConfig, Transport, KEY_LEN,
 };
 use crate::wire::{Done, DoneKind, TickKind, WireTick};
 use dptco_engine::clock::Tick;
