@@ -242,19 +242,17 @@ pub fn run_clock<P: CoordinatorPort>(
             }
         }
         let release_s = started.elapsed().as_secs_f64();
-        let last_stage = plan.stages.saturating_sub(1);
-        // (stage, deadline, stage rounds it completes) of each coordinator round of the tick.
-        let rounds_of_tick: Vec<(u32, Duration, usize)> = match plan.protocol {
-            Protocol::PerStage => (0..plan.stages)
-                .map(|j| (j, plan.stage_timeout, 1))
-                .collect(),
-            Protocol::PerTick => vec![(
-                last_stage,
+        // Per-stage: one coordinator round per stage. Per-tick: one round, tagged with the
+        // last stage, that completes every stage and has every stage's deadline.
+        let (first_stage, timeout, stage_rounds) = match plan.protocol {
+            Protocol::PerStage => (0, plan.stage_timeout, 1),
+            Protocol::PerTick => (
+                plan.stages.saturating_sub(1),
                 plan.stage_timeout * plan.stages.max(1),
                 plan.stages as usize,
-            )],
+            ),
         };
-        for (stage, timeout, stage_rounds) in rounds_of_tick {
+        for stage in first_stage..plan.stages {
             let tag = Tag::new(tick.k, stage);
             match plan.protocol {
                 Protocol::PerStage => port.broadcast(tick, stage),

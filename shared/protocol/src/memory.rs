@@ -434,6 +434,18 @@ mod tests {
         (c, agents)
     }
 
+    /// [`open_all`], then every agent publishes its index as its initial estimate and the
+    /// start-up completes.
+    fn ready_all(cfg: &RunConfig) -> (MemoryCoordinator, Vec<MemoryAgent>) {
+        let (mut c, mut agents) = open_all(cfg);
+        for (i, a) in agents.iter_mut().enumerate() {
+            a.publish_estimate(Tag::START, &[i as f64]).unwrap();
+            a.announce_ready().unwrap();
+        }
+        c.wait_all_ready(Instant::now()).unwrap();
+        (c, agents)
+    }
+
     #[test]
     fn an_agent_cannot_open_before_the_run_exists() {
         let t = Memory::new();
@@ -446,12 +458,7 @@ mod tests {
     #[test]
     fn a_round_reads_what_the_neighbours_published_for_it() {
         let cfg = ring3();
-        let (mut c, mut agents) = open_all(&cfg);
-        for (i, a) in agents.iter_mut().enumerate() {
-            a.publish_estimate(Tag::START, &[i as f64]).unwrap();
-            a.announce_ready().unwrap();
-        }
-        c.wait_all_ready(Instant::now()).unwrap();
+        let (mut c, mut agents) = ready_all(&cfg);
         let tick = Tick::default();
         c.broadcast(&tick, 0).unwrap();
         // Agent 0 already publishes the next round's value; agent 1 must still read round 0's.
@@ -486,12 +493,7 @@ mod tests {
     #[test]
     fn a_whole_tick_waits_for_neighbours_and_its_deadline_names_who_holds_up() {
         let cfg = ring3();
-        let (mut c, mut agents) = open_all(&cfg);
-        for (i, a) in agents.iter_mut().enumerate() {
-            a.publish_estimate(Tag::START, &[i as f64]).unwrap();
-            a.announce_ready().unwrap();
-        }
-        c.wait_all_ready(Instant::now()).unwrap();
+        let (mut c, mut agents) = ready_all(&cfg);
         let tick = Tick::default();
         c.broadcast_tick(&tick, 1).unwrap();
         let mut out = vec![vec![]; 2];

@@ -493,34 +493,30 @@ impl AgentPort for ZenohAgent {
             Err(e) => return Err(self.failed(e)),
         };
         match tick.kind() {
-            Some(TickKind::Run) => {
+            Some(kind @ (TickKind::Run | TickKind::RunTick)) => {
                 let tag = tick.tag();
                 if self.last.is_some_and(|last| tag <= last) {
+                    let what = if kind == TickKind::Run {
+                        "round"
+                    } else {
+                        "tick"
+                    };
                     let e = self.bad_clock(format!(
-                        "round {tag} after round {}: the clock went backwards",
+                        "{what} {tag} after round {}: the clock went backwards",
                         self.last.unwrap_or_default()
                     ));
                     return Err(self.failed(e));
                 }
                 self.last = Some(tag);
                 self.phase = Phase::Running;
-                Ok(Command::Round {
-                    tick: tick.tick(),
-                    stage: tick.stage,
+                Ok(if kind == TickKind::Run {
+                    Command::Round {
+                        tick: tick.tick(),
+                        stage: tick.stage,
+                    }
+                } else {
+                    Command::Tick { tick: tick.tick() }
                 })
-            }
-            Some(TickKind::RunTick) => {
-                let tag = tick.tag();
-                if self.last.is_some_and(|last| tag <= last) {
-                    let e = self.bad_clock(format!(
-                        "tick {tag} after round {}: the clock went backwards",
-                        self.last.unwrap_or_default()
-                    ));
-                    return Err(self.failed(e));
-                }
-                self.last = Some(tag);
-                self.phase = Phase::Running;
-                Ok(Command::Tick { tick: tick.tick() })
             }
             Some(TickKind::Stop) => {
                 self.leave();
