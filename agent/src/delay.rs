@@ -3,8 +3,8 @@
 //! long, under either round protocol. It lets the
 //! tests make a paced run late on purpose; it changes no value.
 
-use dptco_protocol::tag::Tag;
 use dptco_protocol::transport::{AgentPort, Command, KEY_LEN};
+use dptco_wire::tag::Tag;
 use std::time::{Duration, Instant};
 
 /// `port`, with every stage made at least `delay` longer.

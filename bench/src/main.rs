@@ -13,7 +13,7 @@ use dptco_bench::driver::{
 };
 use dptco_bench::measure;
 use dptco_bench::stats;
-use dptco_iox::placement;
+use dptco_os::{placement, sched};
 use serde_json::{json, Value};
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -66,7 +66,7 @@ fn machine() -> Value {
     let kernel = std::fs::read_to_string("/proc/sys/kernel/osrelease").unwrap_or_default();
     json!({
         "cpus": measure::cpus(),
-        "allowed_cpus": placement::allowed_cpus().unwrap_or_default(),
+        "allowed_cpus": sched::allowed_cpus().unwrap_or_default(),
         "model": model,
         "kernel": kernel.trim(),
         "hypervisor": cpuinfo.contains(" hypervisor"),

@@ -17,7 +17,7 @@ pub fn complete_summary(scenario: &Scenario, out: &Path) -> Result<Summary> {
     for p in &privates {
         outcomes.push(AgentOutcome::read(out, p.id)?.1);
     }
-    let summary = output::summarize(scenario, &privates, &outcomes, record)
+    let summary = dptco_plan::judge::summarize(scenario, &privates, &outcomes, record)
         .with_context(|| format!("cannot analyse {}", out.display()))?;
     output::write_summary(out, &summary)?;
     Ok(summary)

@@ -3,11 +3,12 @@
 use clap::{Args, Parser, Subcommand};
 use dptco_cli::transport::TransportArgs;
 use dptco_cli::{LogFormat, ScenarioArgs};
-use dptco_formats::pace::Pace;
-use dptco_formats::rounds::Protocol;
 use dptco_formats::scenario::ScenarioError;
-use dptco_iox::placement::{Placement, Scheduling};
+use dptco_os::placement::Placement;
+use dptco_os::sched::Scheduling;
 use dptco_privacy::attack::{StandIn, View};
+use dptco_wire::pace::Pace;
+use dptco_wire::protocol::Protocol;
 use std::path::PathBuf;
 
 /// dptco coordinator: clock, launcher, simulator, scaffolder.
@@ -126,10 +127,10 @@ pub struct LaunchArgs {
     #[arg(long)]
     pub record: bool,
     /// Which cores the coordinator and agent processes run on (see BENCHMARKS.md).
-    #[arg(long, value_enum, default_value_t = Placement::default())]
+    #[arg(long, value_parser = dptco_cli::placement::placement_parser(), default_value_t = Placement::default())]
     pub placement: Placement,
     /// Kernel scheduling policy of the coordinator and agent processes (see BENCHMARKS.md).
-    #[arg(long, value_enum, default_value_t = Scheduling::default())]
+    #[arg(long, value_parser = dptco_cli::placement::scheduling_parser(), default_value_t = Scheduling::default())]
     pub scheduling: Scheduling,
     /// Read no private file: skip the pre-flight check of every private file (and its planner
     /// prediction of the generator error, see `coordinator plan`) and the after-run

@@ -10,8 +10,8 @@ use crate::cli::RunArgs;
 use anyhow::{Context, Result};
 use dptco_cli::transport::TransportKind;
 use dptco_engine::clock::Tick;
+use dptco_formats::clock_log::{self, PaceRecord};
 use dptco_formats::output::{self, RunRecord};
-use dptco_formats::pace::{self, PaceRecord};
 use dptco_formats::scenario::Scenario;
 use dptco_iox::Iceoryx2;
 use dptco_protocol::drive::{self, ClockOutcome, ClockPlan};
@@ -68,7 +68,7 @@ pub fn run(args: &RunArgs) -> Result<()> {
     };
     if args.pace.speed().is_some() {
         // It sleeps until each tick is due: it should wake then, not a scheduler slice later.
-        if let Err(e) = dptco_iox::placement::wake_promptly() {
+        if let Err(e) = dptco_os::sched::wake_promptly() {
             tracing::warn!("cannot set the paced clock's scheduling: {e}");
         }
     }
@@ -119,7 +119,7 @@ pub fn run(args: &RunArgs) -> Result<()> {
             &outcome.timings,
         )
     });
-    pace::write_clock_log(&args.out, &outcome.timings)?;
+    clock_log::write_clock_log(&args.out, &outcome.timings)?;
     if let Some(p) = &record.pace {
         tracing::info!(
             speed = p.speed,

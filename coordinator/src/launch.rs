@@ -9,9 +9,9 @@
 //! private file.
 //!
 //! The pre-flight also refuses a generator step outside the scheme's stability region
-//! (`dptco_formats::stability`), and before the run is created the launcher removes the
+//! (`dptco_plan::stability`), and before the run is created the launcher removes the
 //! leftovers of dead runs (`crate::clean`). Under `--placement auto` it then runs the handoff
-//! probe (`dptco_iox::probe`) and places the processes by `dptco_iox::placement::auto_choice`;
+//! probe (`dptco_os::probe`) and places the processes by `dptco_os::placement::auto_choice`;
 //! the choice is logged and, after the run, recorded in `summary.json` (`placement`).
 
 use crate::analysis;
@@ -23,8 +23,9 @@ use dptco_cli::transport::TransportKind;
 use dptco_cli::LogFormat;
 use dptco_formats::output::{self, PlacementRecord, RunRecord};
 use dptco_formats::scenario::Scenario;
-use dptco_iox::placement::{self, Placement, Scheduling};
-use dptco_iox::probe;
+use dptco_os::placement::{self, Placement};
+use dptco_os::probe;
+use dptco_os::sched::{self, Scheduling};
 use dptco_protocol::transport::validate_run_id;
 use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
 use std::ffi::OsString;
@@ -50,7 +51,7 @@ pub fn run(args: &LaunchArgs, log_format: LogFormat) -> Result<()> {
     } else {
         let privates = scenario.load_all_private()?;
         // A step outside the scheme's stability region would fail mid-run instead.
-        dptco_formats::stability::check_step(&scenario, &privates)?;
+        dptco_plan::stability::check_step(&scenario, &privates)?;
         // The predicted generator error at t_end, with a warning if it is poor.
         crate::plan::preflight(&scenario, &privates);
     }
@@ -152,7 +153,7 @@ impl Placed {
     /// probe (a few milliseconds, logged); over zenoh, whose processes are multi-threaded,
     /// without one.
     fn choose(args: &LaunchArgs, agents: usize, network: bool) -> Result<Placed> {
-        let cpus = placement::run_cpus().context("cannot read this process's cpu affinity")?;
+        let cpus = sched::run_cpus().context("cannot read this process's cpu affinity")?;
         let requested = args.placement;
         let probe = if requested == Placement::Auto && !network {
             probe::measure(&cpus, args.scheduling).context("the handoff probe failed")?
@@ -444,7 +445,7 @@ impl Children {
                 Scheduling::Normal,
             ),
         };
-        placement::prepare_command(command.as_std_mut(), &cpus, Some(scheduling))
+        sched::prepare_command(command.as_std_mut(), &cpus, Some(scheduling))
             .with_context(|| format!("cannot place {label} (cpus {cpus:?}, {scheduling})"))?;
         let mut child = command
             .envs(self.env.iter().map(|(k, v)| (*k, v.as_str())))

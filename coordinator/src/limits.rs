@@ -27,51 +27,32 @@ pub fn open_files_needed(n: usize) -> u64 {
 pub fn ensure_open_files(scenario: &Scenario) -> Result<(), ScenarioError> {
     let n = scenario.topology.n();
     let needed = open_files_needed(n);
-    let mut limit = libc::rlimit {
-        rlim_cur: 0,
-        rlim_max: 0,
+    let limit = match dptco_os::limits::open_file_limit() {
+        Ok(limit) => limit,
+        Err(e) => {
+            tracing::warn!("cannot read the open-file limit: {e}");
+            return Ok(());
+        }
     };
-    // SAFETY: getrlimit writes one `rlimit` through a valid pointer.
-    if unsafe { libc::getrlimit(libc::RLIMIT_NOFILE, &mut limit) } != 0 {
-        tracing::warn!(
-            "cannot read the open-file limit: {}",
-            std::io::Error::last_os_error()
-        );
+    let shown = |v: Option<u64>| v.map_or("unlimited".to_string(), |v| v.to_string());
+    let Some(soft) = limit.soft.filter(|&soft| soft < needed) else {
         return Ok(());
-    }
-    let unlimited = |v: libc::rlim_t| v == libc::RLIM_INFINITY;
-    if unlimited(limit.rlim_cur) || limit.rlim_cur >= needed {
-        return Ok(());
-    }
-    if !unlimited(limit.rlim_max) && limit.rlim_max < needed {
+    };
+    if limit.hard.is_some_and(|hard| hard < needed) {
         return Err(ScenarioError::Invalid {
             file: scenario.topology_file.clone(),
             field: "agents".into(),
             problem: format!(
                 "{n} agents need about {needed} open files in the coordinator process, but the \
-                 open-file limit (RLIMIT_NOFILE, `ulimit -n`) is {} (hard limit {}): raise it \
+                 open-file limit (RLIMIT_NOFILE, `ulimit -n`) is {soft} (hard limit {}): raise it \
                  or use fewer agents",
-                limit.rlim_cur, limit.rlim_max
+                shown(limit.hard)
             ),
         });
     }
-    let raised = libc::rlimit {
-        rlim_cur: needed,
-        rlim_max: limit.rlim_max,
-    };
-    // SAFETY: setrlimit reads one `rlimit` through a valid pointer.
-    if unsafe { libc::setrlimit(libc::RLIMIT_NOFILE, &raised) } != 0 {
-        tracing::warn!(
-            "cannot raise the open-file limit from {} to {needed}: {}",
-            limit.rlim_cur,
-            std::io::Error::last_os_error()
-        );
-    } else {
-        tracing::debug!(
-            from = limit.rlim_cur,
-            to = needed,
-            "raised the open-file limit"
-        );
+    match dptco_os::limits::set_soft_open_file_limit(needed) {
+        Err(e) => tracing::warn!("cannot raise the open-file limit from {soft} to {needed}: {e}"),
+        Ok(()) => tracing::debug!(from = soft, to = needed, "raised the open-file limit"),
     }
     Ok(())
 }

@@ -1,10 +1,10 @@
-//! `coordinator plan` (the accuracy planner, `dptco_formats::plan`) and the pre-flight
+//! `coordinator plan` (the accuracy planner, `dptco_plan::accuracy`) and the pre-flight
 //! prediction of `simulate` and `launch`. Both read every private file.
 
 use crate::cli::PlanArgs;
 use anyhow::{bail, Result};
-use dptco_formats::plan;
 use dptco_formats::scenario::{PrivateSpec, Scenario};
+use dptco_plan::accuracy;
 
 /// Print the plan of a scenario.
 pub fn run(args: &PlanArgs) -> Result<()> {
@@ -15,16 +15,16 @@ pub fn run(args: &PlanArgs) -> Result<()> {
     }
     let scenario = Scenario::load(&args.scenario.scenario, &args.scenario.overrides())?;
     let privates = scenario.load_all_private()?;
-    let plan = plan::plan(&scenario, &privates, args.target)?;
+    let plan = accuracy::plan(&scenario, &privates, args.target)?;
     print!("{plan}");
     Ok(())
 }
 
 /// The pre-flight prediction: warns when the predicted error at `t_end` exceeds
-/// `plan::WARN_ABOVE`, naming the gain that would reach `plan::WARN_GOAL`. A scenario the
+/// `accuracy::WARN_ABOVE`, naming the gain that would reach `accuracy::WARN_GOAL`. A scenario the
 /// planner cannot handle is reported and does not stop the run.
 pub fn preflight(scenario: &Scenario, privates: &[PrivateSpec]) {
-    match plan::plan(scenario, privates, None) {
+    match accuracy::plan(scenario, privates, None) {
         Ok(p) => {
             tracing::info!(
                 predicted_error = p.predicted_error,

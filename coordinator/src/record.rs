@@ -4,43 +4,16 @@
 
 use crate::cli::{RecordingArgs, RunArgs};
 use anyhow::{Context, Result};
-use dptco_formats::recording::{self, Header, Recording, RecordingWriter, WireRecord};
+use dptco_formats::recording::{self, Header, Recording, RecordingWriter};
 use dptco_formats::scenario::Scenario;
-use dptco_iox::{ObservedSample, Observer, WireMessage, COORDINATOR_NODE_NAME, LIVENESS_PERIOD};
-use dptco_protocol::wire::TickKind;
+use dptco_iox::{ObservedSample, Observer, COORDINATOR_NODE_NAME, LIVENESS_PERIOD};
+use dptco_wire::message::TickKind;
+use dptco_wire::message::WireMessage;
 use std::io::Write;
 use std::time::Instant;
 
 /// The line `coordinator record` prints on stdout once it is attached to every service.
 pub const RECORDER_ATTACHED: &str = "dptco-recorder-attached";
-
-fn to_record(sample: &ObservedSample) -> WireRecord {
-    match &sample.message {
-        WireMessage::Tick(t) => WireRecord::Tick {
-            kind: t.kind,
-            stage: t.stage,
-            tick: t.tick(),
-        },
-        WireMessage::Done(d) => WireRecord::Done {
-            kind: d.kind,
-            k: d.k,
-            stage: d.stage,
-            agent: d.agent,
-            status: d.status,
-            error_norm: d.error_norm,
-        },
-        WireMessage::Estimate { header, varpi } => WireRecord::Estimate {
-            agent: header.agent,
-            k: header.k,
-            stage: header.stage,
-            varpi: varpi.clone(),
-        },
-        WireMessage::PublicKey(key) => WireRecord::PublicKey {
-            agent: key.agent,
-            key: key.key,
-        },
-    }
-}
 
 fn ends_run(sample: &ObservedSample) -> bool {
     matches!(&sample.message, WireMessage::Tick(t) if matches!(t.kind(), Some(TickKind::Stop | TickKind::Abort)))
@@ -109,7 +82,7 @@ pub fn run(args: &RunArgs) -> Result<()> {
         observer.drain(&mut samples)?;
         for s in &samples {
             gaps.see(s);
-            writer.write(&to_record(s))?;
+            writer.write(&s.message)?;
         }
         count += samples.len();
         if samples.iter().any(ends_run) {
@@ -141,7 +114,7 @@ pub fn run(args: &RunArgs) -> Result<()> {
     observer.drain(&mut samples)?;
     for s in &samples {
         gaps.see(s);
-        writer.write(&to_record(s))?;
+        writer.write(&s.message)?;
     }
     count += samples.len();
     writer.flush()?;

@@ -5,18 +5,19 @@
 
 use crate::cli::SimulateArgs;
 use anyhow::{Context, Result};
+use dptco_formats::clock_log;
 use dptco_formats::output::{self, AgentOutcome, RunRecord, TrajectoryWriter};
-use dptco_formats::pace::{self, TickTiming};
 use dptco_formats::scenario::Scenario;
 use dptco_privacy::masks::KeyPair;
 use dptco_protocol::simulate;
+use dptco_wire::pace::TickTiming;
 use std::time::Instant;
 
 /// Run the scenario in this process and write the output directory.
 pub fn run(args: &SimulateArgs) -> Result<()> {
     let scenario = Scenario::load(&args.scenario.scenario, &args.scenario.overrides())?;
     let privates = scenario.load_all_private()?;
-    dptco_formats::stability::check_step(&scenario, &privates)?;
+    dptco_plan::stability::check_step(&scenario, &privates)?;
     crate::plan::preflight(&scenario, &privates);
     let _out =
         crate::output_dir::claim_for_new_run(&args.out, "coordinator simulate", None, args.force)?;
@@ -83,7 +84,7 @@ pub fn run(args: &SimulateArgs) -> Result<()> {
     if let Some(e) = io_error {
         return Err(e).context("cannot write a trajectory file");
     }
-    pace::write_clock_log(&args.out, &timings)?;
+    clock_log::write_clock_log(&args.out, &timings)?;
     for w in writers.iter_mut().flatten() {
         w.finish()?;
     }
@@ -104,8 +105,8 @@ pub fn run(args: &SimulateArgs) -> Result<()> {
     );
     record.accepted_steps = sim.accepted_steps as usize;
     record.rejected_steps = sim.rejected_steps as usize;
-    let summary =
-        output::summarize(&scenario, &privates, &outcomes, record).map_err(anyhow::Error::msg)?;
+    let summary = dptco_plan::judge::summarize(&scenario, &privates, &outcomes, record)
+        .map_err(anyhow::Error::msg)?;
     for w in &summary.warnings {
         tracing::warn!("{w}");
     }

@@ -38,12 +38,10 @@ impl RunData {
             outcomes.push(outcome);
             trajectories.push(traj);
         }
-        let summary =
-            output::summarize(&scenario, &privates, &outcomes, record).map_err(|cause| {
-                ReportError::Analysis {
-                    dir: dir.to_path_buf(),
-                    cause,
-                }
+        let summary = dptco_plan::judge::summarize(&scenario, &privates, &outcomes, record)
+            .map_err(|cause| ReportError::Analysis {
+                dir: dir.to_path_buf(),
+                cause,
             })?;
         Ok(RunData {
             dir: dir.to_path_buf(),

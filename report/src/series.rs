@@ -199,7 +199,7 @@ pub fn adaptive(run: &RunData) -> Option<AdaptiveSeries> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use dptco_formats::output::{self, AgentOutcome, RunRecord};
+    use dptco_formats::output::{AgentOutcome, RunRecord};
     use dptco_formats::scenario::{Overrides, PrivateSpec, Scenario};
     use std::path::Path;
 
@@ -239,7 +239,7 @@ mod tests {
                 .map(|(p, t)| AgentOutcome::from_trajectory(p.id, t).unwrap())
                 .collect();
             let record = RunRecord::new(&scenario, "in-process", 0, 0, 0.0, None);
-            output::summarize(&scenario, &privates, &outcomes, record).unwrap()
+            dptco_plan::judge::summarize(&scenario, &privates, &outcomes, record).unwrap()
         };
         // z* depends only on the objectives (and the solver's start, the mean varpi_i(t0)).
         let z = summary_of(&rows(&[0.0, 0.0])).z_star;

@@ -265,7 +265,8 @@ fn an_adaptive_paper_example1_over_zenoh_is_bit_identical_with_rejections() {
 /// generator state over the step, nothing else.
 #[test]
 fn the_error_norm_on_the_wire_is_one_scalar_per_agent_and_attempt() {
-    use dptco_formats::recording::{Recording, WireRecord, FILE_NAME};
+    use dptco_formats::recording::{Recording, FILE_NAME};
+    use dptco_wire::message::{DoneKind, WireMessage};
     let dir = forced_rejections("quadratic-ring6", "adaptive-wire");
     let out = scratch("adaptive-wire-out");
     let o = launch(&dir, &out, &run_id("adaptive-wire"), &["--record"]);
@@ -285,21 +286,17 @@ fn the_error_norm_on_the_wire_is_one_scalar_per_agent_and_attempt() {
     let mut seen = vec![vec![None; scn.topology.n()]; expected.len()];
     let mut rejected = 0;
     for r in &rec.records {
-        if let WireRecord::Done {
-            kind: 0,
-            k,
-            stage,
-            agent,
-            error_norm,
-            ..
-        } = r
-        {
-            if *stage + 1 < stages {
-                assert_eq!(error_norm.to_bits(), 0.0f64.to_bits(), "{r:?}");
+        if let WireMessage::Done(d) = r {
+            if d.kind() != Some(DoneKind::Round) {
                 continue;
             }
-            assert!(error_norm.is_finite() && *error_norm >= 0.0, "{r:?}");
-            let slot = &mut seen[*k as usize][*agent as usize];
+            if d.stage + 1 < stages {
+                assert_eq!(d.error_norm.to_bits(), 0.0f64.to_bits(), "{r:?}");
+                continue;
+            }
+            assert!(d.error_norm.is_finite() && d.error_norm >= 0.0, "{r:?}");
+            let error_norm = &d.error_norm;
+            let slot = &mut seen[d.k as usize][d.agent as usize];
             assert!(slot.is_none(), "two norms for one attempt: {r:?}");
             *slot = Some(error_norm.to_bits());
         }

@@ -8,8 +8,9 @@
 //! No assertion here is about speed: a tick's release is compared with its own due time, and
 //! lateness is inferred only from lower bounds (a sleep lasts at least as long as asked).
 
-use dptco_formats::pace::{read_clock_log, TickTiming, CLOCK_LOG_FILE};
+use dptco_formats::clock_log::{read_clock_log, CLOCK_LOG_FILE};
 use dptco_tests::*;
+use dptco_wire::pace::TickTiming;
 use serde_json::Value;
 use std::path::Path;
 use std::sync::{Mutex, MutexGuard};

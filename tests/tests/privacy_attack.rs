@@ -15,10 +15,11 @@
 //! Run with `--nocapture` to see the numbers.
 
 use dptco_engine::objective::Objective;
-use dptco_formats::recording::{Recording, WireRecord, FILE_NAME};
+use dptco_formats::recording::{Recording, FILE_NAME};
 use dptco_formats::scenario::{Overrides, PrivateSpec, Scenario};
 use dptco_privacy::attack::{self, Score, StandIn, Strategy, View};
 use dptco_tests::*;
+use dptco_wire::message::WireMessage;
 use std::path::Path;
 
 const SCENARIO: &str = "quadratic-scalar-ring6";
@@ -99,12 +100,11 @@ fn union_view(scn: &Scenario, rec: &Recording, ids: &[u32]) -> Recording {
         .records
         .iter()
         .filter(|r| match r {
-            WireRecord::Estimate { agent, .. } | WireRecord::PublicKey { agent, .. } => {
-                seen.contains(agent)
-            }
-            WireRecord::Tick { .. } => true,
-            WireRecord::Done { agent, .. } => {
-                seen.contains(agent) && ids.contains(&topo.agents()[*agent as usize])
+            WireMessage::Estimate { header, .. } => seen.contains(&header.agent),
+            WireMessage::PublicKey(key) => seen.contains(&key.agent),
+            WireMessage::Tick(_) => true,
+            WireMessage::Done(d) => {
+                seen.contains(&d.agent) && ids.contains(&topo.agents()[d.agent as usize])
             }
         })
         .cloned()
@@ -118,7 +118,7 @@ fn union_view(scn: &Scenario, rec: &Recording, ids: &[u32]) -> Recording {
 fn ticks(rec: &Recording) -> usize {
     rec.records
         .iter()
-        .filter(|r| matches!(r, WireRecord::Tick { .. }))
+        .filter(|r| matches!(r, WireMessage::Tick(_)))
         .count()
 }
 
@@ -323,7 +323,7 @@ fn masked_mode_keeps_the_optimum_and_the_rounds_and_shifts_every_b_by_its_mask()
     let done = |rec: &Recording| {
         rec.records
             .iter()
-            .filter(|r| matches!(r, WireRecord::Done { .. }))
+            .filter(|r| matches!(r, WireMessage::Done(_)))
             .count()
     };
     assert_eq!(done(&masked), done(&plain));

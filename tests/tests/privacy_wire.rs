@@ -26,8 +26,8 @@
 
 use dptco_formats::scenario::{Overrides, Scenario};
 use dptco_iox::{COORDINATOR_NODE_NAME, OBSERVER_NODE_NAME, OBSERVER_SLOTS};
-use dptco_protocol::wire::{Done, DoneKind, EstimateHeader, PublicKey, TickKind, WireTick};
 use dptco_tests::*;
+use dptco_wire::message::{Done, DoneKind, EstimateHeader, PublicKey, TickKind, WireTick};
 use serde_json::Value;
 use std::collections::{BTreeMap, BTreeSet};
 use std::io::{BufRead, BufReader};

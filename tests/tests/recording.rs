@@ -1,8 +1,9 @@
 //! `launch --record` writes every wire sample of a run; the `varpi` tables read back from the
 //! recording equal the `varpi` columns of the run's trajectory files exactly.
 
-use dptco_formats::recording::{Recording, WireRecord, FILE_NAME};
+use dptco_formats::recording::{Recording, FILE_NAME};
 use dptco_tests::*;
+use dptco_wire::message::WireMessage;
 
 #[test]
 fn recorded_varpi_tables_equal_the_trajectory_files() {
@@ -22,7 +23,7 @@ fn recorded_varpi_tables_equal_the_trajectory_files() {
     let clock = rec
         .records
         .iter()
-        .filter(|r| matches!(r, WireRecord::Tick { .. }))
+        .filter(|r| matches!(r, WireMessage::Tick(_)))
         .count();
     // One clock sample per coordinator round: a stage (per-stage) or a tick (per-tick).
     let coordinator_rounds = match s["protocol"].as_str() {

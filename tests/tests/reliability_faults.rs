@@ -16,8 +16,8 @@
 //! bounded waits; other waits have generous limits so that a broken run fails instead of
 //! hanging. The tests of this file run one at a time (they share the machine's two cores).
 
-use dptco_protocol::wire::{Done, EstimateHeader, WireTick};
 use dptco_tests::*;
+use dptco_wire::message::{Done, EstimateHeader, WireTick};
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::prelude::*;
 use serde_json::Value;

@@ -9,7 +9,8 @@
 use anyhow::Result;
 use clap::{Parser, Subcommand};
 use dptco_bench::floor::{self, Plan, Transport};
-use dptco_iox::placement::{Placement, Scheduling};
+use dptco_os::placement::Placement;
+use dptco_os::sched::Scheduling;
 use std::path::PathBuf;
 use std::process::ExitCode;
 
@@ -37,10 +38,10 @@ enum Cmd {
         #[arg(long, default_value_t = 2)]
         dim: usize,
         /// Which cores the processes run on.
-        #[arg(long, value_enum, default_value_t = Placement::default())]
+        #[arg(long, default_value_t = Placement::default())]
         placement: Placement,
         /// Kernel scheduling policy of the processes.
-        #[arg(long, value_enum, default_value_t = Scheduling::default())]
+        #[arg(long, default_value_t = Scheduling::default())]
         scheduling: Scheduling,
         /// Run id (default: derived from the process id and the clock).
         #[arg(long)]

@@ -11,7 +11,7 @@
 use super::scaling::{self, Family};
 use super::{rotated, run_all, Ctx, Program, Sample, Setup};
 use anyhow::Result;
-use dptco_iox::placement::Placement;
+use dptco_os::placement::Placement;
 use serde::Serialize;
 
 /// The fixed placements `auto` is compared with.

@@ -226,7 +226,7 @@ fn category(dso: &str, symbol: &str) -> &'static str {
         "trajectory output (formatting)"
     } else if s.contains("tracing") {
         "logging"
-    } else if (s.contains("dptco_iox::") && !s.contains("dptco_iox::placement"))
+    } else if (s.contains("dptco_iox::") && !s.contains("dptco_os::placement"))
         || s.contains("dptco_protocol::neighbours")
     {
         // The iceoryx2 transport, and the tag matching of neighbour estimates it calls.

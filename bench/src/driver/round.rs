@@ -16,7 +16,8 @@ use crate::floor::Transport;
 use crate::stats::Stat;
 use anyhow::Result;
 use dptco_formats::scenario::{Overrides, Scenario};
-use dptco_iox::placement::{Placement, Scheduling};
+use dptco_os::placement::Placement;
+use dptco_os::sched::Scheduling;
 use serde::Serialize;
 use std::collections::BTreeMap;
 

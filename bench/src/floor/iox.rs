@@ -13,7 +13,7 @@
 use super::{Plan, Spawn, WAIT};
 use crate::procs::Memory;
 use anyhow::{anyhow, bail, Result};
-use dptco_protocol::wire::{Done, DoneKind, EstimateHeader, TickKind, WireTick};
+use dptco_wire::message::{Done, DoneKind, EstimateHeader, TickKind, WireTick};
 use iceoryx2::port::listener::Listener;
 use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::publisher::Publisher;

@@ -7,9 +7,9 @@ use crate::procs::Memory;
 use anyhow::{Context, Result};
 use dptco_engine::clock::Tick;
 use dptco_iox::{AgentLink, CoordinatorLink};
-use dptco_protocol::tag::Tag;
 use dptco_protocol::transport::{AgentPort, Command, CoordinatorPort, RunConfig};
-use dptco_protocol::wire::Done;
+use dptco_wire::message::Done;
+use dptco_wire::tag::Tag;
 use std::time::{Duration, Instant};
 
 fn run_config(plan: &Plan) -> RunConfig {

@@ -33,7 +33,8 @@ pub mod uds;
 
 use anyhow::{bail, Context, Result};
 use clap::ValueEnum;
-use dptco_iox::placement::{self, Placement, Scheduling};
+use dptco_os::placement::Placement;
+use dptco_os::sched::{self, Scheduling};
 use dptco_protocol::transport::RunConfig;
 use serde::{Deserialize, Serialize};
 use std::ffi::OsString;
@@ -215,7 +216,7 @@ impl Agents {
             let mut command = Command::new(&exe);
             command.args(args).stdin(Stdio::null());
             let cpu: Vec<usize> = placement.cpu_for(cpus, 1 + i).into_iter().collect();
-            placement::prepare_command(&mut command, &cpu, Some(scheduling))?;
+            sched::prepare_command(&mut command, &cpu, Some(scheduling))?;
             let child = command
                 .spawn()
                 .with_context(|| format!("cannot start agent {i}"))?;
@@ -269,11 +270,11 @@ pub fn run_coordinator(
 ) -> Result<Outcome> {
     let placement = placement.resolve(plan.n());
     // The cores are read before this process pins itself, which narrows its own mask.
-    let cpus = placement::run_cpus()?;
+    let cpus = sched::run_cpus()?;
     if let Some(cpu) = placement.cpu_for(&cpus, 0) {
-        placement::pin_self(cpu)?;
+        sched::pin_self(cpu)?;
     }
-    placement::schedule_self(scheduling)?;
+    sched::schedule_self(scheduling)?;
     let spawn = || Agents::spawn(transport, plan, placement, scheduling, &cpus);
     let (wall, agent_memory) = match transport {
         Transport::Iox => iox::coordinator::<ipc::Service>(plan, Wait::Listener, &spawn)?,

@@ -16,7 +16,7 @@
 use super::{run_dir, Plan, RunDir, Spawn, WAIT};
 use crate::procs::Memory;
 use anyhow::{bail, Result};
-use dptco_protocol::wire::{Done, DoneKind, TickKind, WireTick};
+use dptco_wire::message::{Done, DoneKind, TickKind, WireTick};
 use std::io::{Read, Write};
 use std::os::unix::net::{UnixListener, UnixStream};
 use std::time::{Duration, Instant};

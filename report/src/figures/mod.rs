@@ -188,12 +188,12 @@ fn with_hold_caption(outcome: Outcome, hold: Option<(f64, f64)>) -> Outcome {
 /// Tick spacing and measured latency, from the coordinator's `clock.csv`; nothing for an
 /// in-process run, which has no wall-clock rounds and no such log.
 fn tick_timing(run: &RunData, dir: &Path) -> Result<Option<Outcome>, ReportError> {
-    use dptco_formats::pace;
-    let path = run.dir.join(pace::CLOCK_LOG_FILE);
+    use dptco_formats::clock_log;
+    let path = run.dir.join(clock_log::CLOCK_LOG_FILE);
     if !path.exists() {
         return Ok(None);
     }
-    let log = match pace::read_clock_log(&path) {
+    let log = match clock_log::read_clock_log(&path) {
         Ok(log) if !log.is_empty() => log,
         Ok(_) => {
             return Ok(Some(skipped(

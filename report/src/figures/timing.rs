@@ -6,7 +6,7 @@ use super::style::{self, Curve};
 use crate::axis::{decades, Axis, Labels, LogAxis};
 use crate::error::DrawError;
 use crate::render::Picture;
-use dptco_formats::pace::TickTiming;
+use dptco_wire::pace::TickTiming;
 use plotters::coord::Shift;
 use plotters::prelude::*;
 

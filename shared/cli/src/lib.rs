@@ -1,6 +1,7 @@
 //! Command-line flags shared by every binary that loads a scenario (`coordinator run`,
 //! `launch`, `simulate` and `agent`), so that all processes of a run see the same scenario.
 
+pub mod placement;
 pub mod transport;
 
 use clap::{Args, ValueEnum};

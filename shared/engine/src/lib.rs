@@ -4,12 +4,14 @@
 //! ([`gains`], [`clock`]), objectives ([`objective`], the data families' samples in [`data_fit`]), the distributed generator
 //! ([`generator`]), plants and controllers ([`plant`], [`controller`]), the local tracking loop
 //! and its stiff integrator ([`tracking`], [`stiff`]), one agent's whole state ([`engine`]) and
-//! the step controller of error-controlled ticks ([`step_control`]), the centralised solver used to judge runs ([`solver`], its double-double gradients in
-//! [`refine`]) and the accuracy planner
-//! ([`planner`]). Every input arrives as a plain
-//! value; file formats, transports and key material live in the crates above this one. The
+//! the step controller of error-controlled ticks ([`step_control`]) and the centralised solver
+//! used to judge runs ([`solver`], its double-double gradients in [`refine`]). Every input
+//! arrives as a plain value; transports and key material live in the crates above this one,
+//! and so do the files, though the parameter types derive `serde` so that the scenario files
+//! deserialise into them directly (their field names are the files' schema). The
 //! crate's `Cargo.toml` is the proof: its normal dependencies are `nalgebra`, `serde` and
-//! `thiserror`, and a test (`tests/dependencies.rs`) fails if that list grows an I/O crate.
+//! `thiserror`, and a test (`tests/tests/layers.rs` of the workspace) fails if that list grows
+//! an I/O crate.
 
 pub mod clock;
 pub mod controller;
@@ -18,7 +20,6 @@ pub mod engine;
 pub mod gains;
 pub mod generator;
 pub mod objective;
-pub mod planner;
 pub mod plant;
 pub mod refine;
 pub mod solver;

@@ -1,25 +1,25 @@
 //! dptco file formats: everything a run reads from or writes to disk.
 //!
-//! Topology files and graph mathematics ([`topology`]), the public scenario and the private
-//! agent files ([`scenario`], [`privacy_spec`]), the data files of the data objectives
-//! ([`data_file`], [`data_spec`]), trajectories and summaries ([`output`], written
-//! through [`append_file`]), the output directory's lock and results ([`outdir`]), recordings of wire samples ([`recording`]), the real-time pace and the coordinator's tick log ([`pace`]), the round protocol's choice ([`rounds`]), scaffolded scenarios
-//! ([`scaffold`]), the paper's design conditions evaluated for a scenario ([`conditions`]),
-//! the stability of the generator's step ([`stability`]) and the accuracy planner ([`plan`]). Errors name the file and the
-//! field. Built on `dptco-engine`; knows nothing of transports.
+//! - [`topology`]: topology files and the graph they describe (Laplacian, spectrum);
+//! - [`scenario`], [`privacy_spec`]: the public scenario and the private agent files;
+//! - [`data_file`], [`data_spec`]: the data files of the data objectives;
+//! - [`output`]: trajectories, the coordinator's record and the summary (`summary.json`);
+//! - [`clock_log`]: the coordinator's tick log (`clock.csv`) and the summary's `pace`;
+//! - [`recording`]: recordings of the wire messages of a run;
+//! - [`outdir`]: the output directory's claim and the results of an earlier run in it;
+//! - [`scaffold`]: scaffolded quadratic scenarios for any topology.
+//!
+//! Errors name the file and the field. Built on `dptco-engine` (the parameters files turn
+//! into), `dptco-wire` (the run-time words files store) and `dptco-os` (the mapped trajectory
+//! file, the lock's descriptor); knows nothing of transports.
 
-pub mod append_file;
-pub mod conditions;
+pub mod clock_log;
 pub mod data_file;
 pub mod data_spec;
 pub mod outdir;
 pub mod output;
-pub mod pace;
-pub mod plan;
 pub mod privacy_spec;
 pub mod recording;
-pub mod rounds;
 pub mod scaffold;
 pub mod scenario;
-pub mod stability;
 pub mod topology;

@@ -25,7 +25,6 @@ use std::fmt;
 use std::fs::{File, OpenOptions, TryLockError};
 use std::io;
 use std::os::unix::fs::FileExt;
-use std::os::unix::io::AsRawFd;
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 use thiserror::Error;
@@ -243,23 +242,10 @@ impl OutDir {
         let Some(file) = &self.lock else {
             return Ok(());
         };
-        let fd = file.as_raw_fd();
-        // SAFETY: fcntl on a descriptor this value owns; F_GETFD/F_SETFD touch only its flags.
-        let rc = unsafe {
-            let flags = libc::fcntl(fd, libc::F_GETFD);
-            if flags < 0 {
-                flags
-            } else {
-                libc::fcntl(fd, libc::F_SETFD, flags & !libc::FD_CLOEXEC)
-            }
-        };
-        if rc < 0 {
-            return Err(OutDirError::Lock {
-                path: self.dir.join(LOCK_FILE),
-                cause: io::Error::last_os_error(),
-            });
-        }
-        Ok(())
+        dptco_os::fd::inherit_across_exec(file).map_err(|cause| OutDirError::Lock {
+            path: self.dir.join(LOCK_FILE),
+            cause,
+        })
     }
 
     /// The results of a run found in the directory.
@@ -396,7 +382,7 @@ fn result_rank(name: &str, is_dir: bool) -> Option<u8> {
         (SUMMARY_FILE, false) => Some(0),
         _ if csv_of("agent-") => Some(1),
         (recording::FILE_NAME, false) => Some(2),
-        (crate::pace::CLOCK_LOG_FILE, false) => Some(2),
+        (crate::clock_log::CLOCK_LOG_FILE, false) => Some(2),
         _ if csv_of("varpi-agent-") => Some(3),
         _ => None,
     }

@@ -10,12 +10,11 @@
 //!
 //! Every error is an [`OutputError`]; those about a file name it.
 
-use crate::append_file::AppendFile;
-pub use crate::append_file::{trim_zero_tail, whole_lines, AppendError};
-use crate::conditions;
-use crate::scenario::{PrivateSpec, PublicSpec, Scenario};
+use crate::scenario::{PublicSpec, Scenario};
 use dptco_engine::engine::Row;
-use dptco_engine::solver;
+use dptco_os::append_file::AppendFile;
+pub use dptco_os::append_file::{trim_zero_tail, whole_lines, AppendError};
+use dptco_wire::failure::Failure;
 use serde::{Deserialize, Serialize};
 use std::io::Write;
 use std::path::{Path, PathBuf};
@@ -395,20 +394,6 @@ pub struct AgentSummary {
     pub max_abs_u: f64,
 }
 
-/// An agent failure: which agent stopped the run, at which round, and why. The one failure
-/// type of the system: the coordinator, the simulator and `summary.json` all use it.
-#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
-pub struct Failure {
-    /// Agent id.
-    pub agent: u32,
-    /// Tick.
-    pub tick: u64,
-    /// Stage.
-    pub stage: u32,
-    /// What happened.
-    pub message: String,
-}
-
 /// The facts of a run that need no private data: what the coordinator (or the simulator)
 /// knows. The coordinator writes exactly this as its `summary.json`; the after-run analysis
 /// extends it into a [`Summary`].
@@ -474,7 +459,7 @@ pub struct RunRecord {
     pub private_files_missing: Vec<u32>,
     /// A run paced in real time: how it kept real time (absent at full speed).
     #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub pace: Option<crate::pace::PaceRecord>,
+    pub pace: Option<crate::clock_log::PaceRecord>,
     /// `end.policy` of the run: `"stop"` or `"hold"`.
     #[serde(default = "stop_policy")]
     pub end_policy: String,
@@ -598,66 +583,6 @@ pub struct Summary {
     pub max_varpi_error: f64,
     /// Design-condition warnings.
     pub warnings: Vec<String>,
-}
-
-fn distance(a: &[f64], b: &[f64]) -> f64 {
-    a.iter()
-        .zip(b)
-        .map(|(x, y)| (x - y).powi(2))
-        .sum::<f64>()
-        .sqrt()
-}
-
-/// Build the summary: solve for `z*` centrally (reads every private objective), compare.
-pub fn summarize(
-    scenario: &Scenario,
-    privates: &[PrivateSpec],
-    outcomes: &[AgentOutcome],
-    run: RunRecord,
-) -> Result<Summary, OutputError> {
-    let objectives: Vec<_> = privates.iter().map(|p| p.objective.clone()).collect();
-    let m = scenario.spec.dimension;
-    let start: Vec<f64> = (0..m)
-        .map(|c| {
-            privates.iter().map(|p| p.generator.varpi0[c]).sum::<f64>() / privates.len() as f64
-        })
-        .collect();
-    let opt = solver::solve(&objectives, &start).ok_or_else(|| OutputError::Solver {
-        scenario: scenario.spec.name.clone(),
-    })?;
-    let constants = conditions::generator_constants(scenario, privates, &opt.z);
-    let warnings = conditions::warnings(scenario, privates, &constants);
-    let mut per_agent = Vec::new();
-    for (p, o) in privates.iter().zip(outcomes) {
-        let target: Vec<f64> = opt
-            .z
-            .iter()
-            .zip(p.objective.output_offset())
-            .map(|(z, w)| z + w)
-            .collect();
-        per_agent.push(AgentSummary {
-            id: o.id,
-            t_final: o.t_final,
-            output_error: distance(&o.y_final, &target),
-            varpi_error: distance(&o.varpi_final, &opt.z),
-            y_final: o.y_final.clone(),
-            varpi_final: o.varpi_final.clone(),
-            target,
-            max_abs_u: o.max_abs_u,
-        });
-    }
-    Ok(Summary {
-        run,
-        t_reached: outcomes
-            .iter()
-            .map(|o| o.t_final)
-            .fold(f64::INFINITY, f64::min),
-        z_star: opt.z,
-        max_output_error: per_agent.iter().map(|a| a.output_error).fold(0.0, f64::max),
-        max_varpi_error: per_agent.iter().map(|a| a.varpi_error).fold(0.0, f64::max),
-        per_agent,
-        warnings,
-    })
 }
 
 /// Write `summary.json` (a [`Summary`] or a [`RunRecord`]) into `dir`; returns its path.

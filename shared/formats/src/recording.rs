@@ -1,8 +1,8 @@
 //! Recordings of every wire sample of a run, in a compact `postcard` encoding.
 //!
 //! A recording file is a sequence of COBS-framed `postcard` records, each ended by a zero
-//! byte: first a [`Header`], then one [`WireRecord`] per sample in the order the recorder
-//! received it. Framing each record on its own means a recording cut short by a crash is
+//! byte: first a [`Header`], then one [`WireMessage`] per sample in the order the recorder
+//! received it: the wire's own types, as an observer of the run decodes them. Framing each record on its own means a recording cut short by a crash is
 //! still readable up to its last whole record. A reader turns the estimates back into
 //! per-agent `varpi` tables ([`Recording::varpi_tables`]).
 //!
@@ -10,7 +10,7 @@
 //! in the masked privacy mode, public keys), nothing else: observers of a run's traffic read
 //! these files ([`dptco_privacy::attack`]).
 
-use dptco_engine::clock::Tick;
+use dptco_wire::message::WireMessage;
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 use std::fs::File;
@@ -19,7 +19,7 @@ use std::path::Path;
 use thiserror::Error;
 
 /// Format version written in every header.
-pub const VERSION: u32 = 3;
+pub const VERSION: u32 = 4;
 
 /// File name of a run's recording inside its output directory.
 pub const FILE_NAME: &str = "recording.postcard";
@@ -35,53 +35,6 @@ pub struct Header {
     pub dimension: u32,
     /// Agent ids by agent index (the index is what the wire carries).
     pub agent_ids: Vec<u32>,
-}
-
-/// One sample as it travelled on the wire.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub enum WireRecord {
-    /// A clock tick (`dptco/<run>/clock`).
-    Tick {
-        /// Raw tick kind.
-        kind: u32,
-        /// Stage of the round.
-        stage: u32,
-        /// The tick (all zero but `k` for a control tick).
-        tick: Tick,
-    },
-    /// A done report (`dptco/<run>/done`).
-    Done {
-        /// Raw report kind.
-        kind: u32,
-        /// Tick number.
-        k: u64,
-        /// Stage.
-        stage: u32,
-        /// Agent index.
-        agent: u32,
-        /// Status code.
-        status: u32,
-        /// The agent's error norm (error-controlled ticks, last stage; else 0).
-        error_norm: f64,
-    },
-    /// An estimate (`dptco/<run>/varpi/<agent>`).
-    Estimate {
-        /// Agent index (from the sample's header).
-        agent: u32,
-        /// Round tag: tick.
-        k: u64,
-        /// Round tag: stage.
-        stage: u32,
-        /// `varpi`.
-        varpi: Vec<f64>,
-    },
-    /// A public key (`dptco/<run>/key/<agent>`, masked privacy mode only).
-    PublicKey {
-        /// Agent index.
-        agent: u32,
-        /// The X25519 public key.
-        key: [u8; 32],
-    },
 }
 
 /// Problems reading or writing a recording. Every message names the file; causes are quoted
@@ -163,7 +116,7 @@ impl<W: Write> RecordingWriter<W> {
     }
 
     /// Append one record.
-    pub fn write(&mut self, record: &WireRecord) -> Result<(), RecordingError> {
+    pub fn write(&mut self, record: &WireMessage) -> Result<(), RecordingError> {
         self.put(record)
     }
 
@@ -202,7 +155,7 @@ pub struct Recording {
     /// The header.
     pub header: Header,
     /// Every record after the header, in file order.
-    pub records: Vec<WireRecord>,
+    pub records: Vec<WireMessage>,
 }
 
 /// One row of a `varpi` table: the round tag and the value.
@@ -244,7 +197,7 @@ impl Recording {
         }
         let mut records = Vec::new();
         for (i, mut frame) in frames.enumerate() {
-            let r: WireRecord =
+            let r: WireMessage =
                 postcard::from_bytes_cobs(&mut frame).map_err(|e| RecordingError::Decode {
                     path: name.clone(),
                     index: i + 1,
@@ -259,16 +212,12 @@ impl Recording {
     pub fn varpi_tables(&self) -> BTreeMap<u32, Vec<TaggedVarpi>> {
         let mut out: BTreeMap<u32, Vec<TaggedVarpi>> = BTreeMap::new();
         for r in &self.records {
-            if let WireRecord::Estimate {
-                agent,
-                k,
-                stage,
-                varpi,
-            } = r
-            {
-                out.entry(self.agent_id(*agent))
-                    .or_default()
-                    .push((*k, *stage, varpi.clone()));
+            if let WireMessage::Estimate { header, varpi } = r {
+                out.entry(self.agent_id(header.agent)).or_default().push((
+                    header.k,
+                    header.stage,
+                    varpi.clone(),
+                ));
             }
         }
         for rows in out.values_mut() {
@@ -290,8 +239,10 @@ impl Recording {
     pub fn public_keys(&self) -> BTreeMap<u32, Vec<[u8; 32]>> {
         let mut out: BTreeMap<u32, Vec<[u8; 32]>> = BTreeMap::new();
         for r in &self.records {
-            if let WireRecord::PublicKey { agent, key } = r {
-                out.entry(self.agent_id(*agent)).or_default().push(*key);
+            if let WireMessage::PublicKey(key) = r {
+                out.entry(self.agent_id(key.agent))
+                    .or_default()
+                    .push(key.key);
             }
         }
         out
@@ -321,6 +272,8 @@ impl Recording {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use dptco_engine::clock::Tick;
+    use dptco_wire::message::{Done, EstimateHeader, PublicKey, WireTick};
 
     #[test]
     fn round_trip_and_truncation() {
@@ -331,43 +284,34 @@ mod tests {
             agent_ids: vec![7, 9],
         };
         let mut w = RecordingWriter::new(Vec::new(), &header, Path::new("memory")).unwrap();
+        let estimate = |agent, k, stage, varpi| WireMessage::Estimate {
+            header: EstimateHeader { k, stage, agent },
+            varpi,
+        };
+        let tick = Tick {
+            k: 0,
+            t: 0.0,
+            t_next: 0.1,
+            s: 0.0,
+            h: 0.1,
+            mu: 1.0,
+        };
         let recs = vec![
-            WireRecord::Estimate {
-                agent: 1,
-                k: 0,
-                stage: 0,
-                varpi: vec![1.0, -0.0],
-            },
-            WireRecord::Tick {
-                kind: 0,
-                stage: 0,
-                tick: Tick {
-                    k: 0,
-                    t: 0.0,
-                    t_next: 0.1,
-                    s: 0.0,
-                    h: 0.1,
-                    mu: 1.0,
-                },
-            },
-            WireRecord::Done {
-                kind: 0,
+            estimate(1, 0, 0, vec![1.0, -0.0]),
+            WireMessage::Tick(WireTick::round(&tick, 0)),
+            WireMessage::Done(Done {
                 k: 0,
                 stage: 0,
                 agent: 1,
                 status: 0,
+                kind: 0,
                 error_norm: 0.25,
-            },
-            WireRecord::Estimate {
-                agent: 0,
-                k: 0,
-                stage: 1,
-                varpi: vec![f64::MIN_POSITIVE, 3.5],
-            },
-            WireRecord::PublicKey {
+            }),
+            estimate(0, 0, 1, vec![f64::MIN_POSITIVE, 3.5]),
+            WireMessage::PublicKey(PublicKey {
                 agent: 1,
                 key: [0xa5; 32],
-            },
+            }),
         ];
         for r in &recs {
             w.write(r).unwrap();

@@ -339,11 +339,11 @@ pub struct RuntimeSpec {
     /// A run paced in real time (`--pace realtime`): what a tick that completes after its
     /// deadline does (`report`, the default: carry on late and report it; `deadline`: stop).
     #[serde(default)]
-    pub on_late: crate::pace::LatePolicy,
+    pub on_late: dptco_wire::pace::LatePolicy,
     /// The round protocol (`per-tick` or `per-stage`); the coordinator's `--protocol` flag
-    /// overrides it. Absent: the default, [`crate::rounds::Protocol::default`].
+    /// overrides it. Absent: the default, [`dptco_wire::protocol::Protocol::default`].
     #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub protocol: Option<crate::rounds::Protocol>,
+    pub protocol: Option<dptco_wire::protocol::Protocol>,
 }
 
 fn default_lease_ms() -> u64 {
@@ -364,7 +364,7 @@ impl Default for RuntimeSpec {
             connect_timeout_ms: default_connect_ms(),
             stage_timeout_ms: default_stage_ms(),
             zenoh_lease_ms: default_lease_ms(),
-            on_late: crate::pace::LatePolicy::default(),
+            on_late: dptco_wire::pace::LatePolicy::default(),
             protocol: None,
         }
     }

@@ -12,11 +12,12 @@ use crate::services::WakeService;
 use crate::services::{
     create_node, Access, EstimateSubscriber, HeldServices, RunServices, ESTIMATE_BUFFER,
 };
-use crate::wait::{liveness_and_pids, process_exists, wait_on_any, Liveness};
+use crate::wait::{liveness_and_pids, wait_on_any, Liveness};
+use dptco_os::process::exists as process_exists;
 use dptco_protocol::neighbours::{Missing, NeighbourBuffer, Offered};
-use dptco_protocol::tag::Tag;
 use dptco_protocol::transport::{AgentPort, Command, LinkOptions, RunConfig, KEY_LEN};
-use dptco_protocol::wire::{Done, DoneKind, EstimateHeader, PublicKey, TickKind, WireTick};
+use dptco_wire::message::{Done, DoneKind, EstimateHeader, PublicKey, TickKind, WireTick};
+use dptco_wire::tag::Tag;
 use iceoryx2::config::Config;
 use iceoryx2::port::listener::Listener;
 use iceoryx2::port::notifier::Notifier;

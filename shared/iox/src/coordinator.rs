@@ -9,11 +9,11 @@ use crate::ports::{Reader, Writer};
 use crate::services::{create_node, Access, HeldServices, RunServices};
 use crate::wait::{liveness_of, Liveness};
 use dptco_engine::clock::Tick;
-use dptco_protocol::tag::Tag;
 use dptco_protocol::transport::{
     deadline_missed, worst_norm, CoordinatorPort, LinkOptions, RoundError, RunConfig,
 };
-use dptco_protocol::wire::{Done, DoneKind, TickKind, WireTick};
+use dptco_wire::message::{Done, DoneKind, TickKind, WireTick};
+use dptco_wire::tag::Tag;
 use iceoryx2::config::Config;
 use iceoryx2::prelude::*;
 use std::fmt::Debug;

@@ -174,7 +174,7 @@ pub(crate) fn port_error(service: &str, port: &'static str, e: impl Debug) -> Ip
 #[cfg(test)]
 mod tests {
     use super::*;
-    use dptco_protocol::tag::Tag;
+    use dptco_wire::tag::Tag;
 
     /// The tags of a missing estimate read as they did with tuple tags.
     #[test]

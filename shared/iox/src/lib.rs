@@ -1,6 +1,5 @@
 //! dptco over iceoryx2: the same-host transport of the round protocol (zero-copy shared
-//! memory), an observer of the wire, the cleanup of a run, and where a run's processes are
-//! placed ([`placement`], calibrated by the handoff [`probe`]).
+//! memory), an observer of the wire and the cleanup of a run.
 //!
 //! One run is one coordinator process and `N` agent processes. Every run lives in its own
 //! iceoryx2 domain (the config prefix derived from the run id, see [`iceoryx_config`]), so runs
@@ -105,7 +104,7 @@
 //!
 //! # Modules
 //!
-//! All but [`placement`] and [`probe`] are private; their public items are re-exported here.
+//! Every module is private; its public items are re-exported here.
 //!
 //! - `names`: the run's domain, the service variant [`Svc`], node and service names, sizes;
 //! - `error`: [`IpcError`];
@@ -119,14 +118,14 @@
 //! - `cleanup`: [`cleanup_run`], [`leftover_files`];
 //! - `runs`: [`runs_with_files`], [`clean_dead_runs`].
 //!
-//! [`WireTick`]: dptco_protocol::wire::WireTick
-//! [`Done`]: dptco_protocol::wire::Done
-//! [`EstimateHeader`]: dptco_protocol::wire::EstimateHeader
-//! [`PublicKey`]: dptco_protocol::wire::PublicKey
-//! [`DoneKind::Hello`]: dptco_protocol::wire::DoneKind::Hello
-//! [`TickKind::Connected`]: dptco_protocol::wire::TickKind::Connected
+//! [`WireTick`]: dptco_wire::message::WireTick
+//! [`Done`]: dptco_wire::message::Done
+//! [`EstimateHeader`]: dptco_wire::message::EstimateHeader
+//! [`PublicKey`]: dptco_wire::message::PublicKey
+//! [`DoneKind::Hello`]: dptco_wire::message::DoneKind::Hello
+//! [`TickKind::Connected`]: dptco_wire::message::TickKind::Connected
 //! [`LinkOptions::key_exchange`]: dptco_protocol::transport::LinkOptions::key_exchange
-//! [`Tag`]: dptco_protocol::tag::Tag
+//! [`Tag`]: dptco_wire::tag::Tag
 //! [`NeighbourBuffer`]: dptco_protocol::neighbours::NeighbourBuffer
 //! [`AgentPort::publish_key`]: dptco_protocol::transport::AgentPort::publish_key
 //! [`AgentPort::publish_estimate`]: dptco_protocol::transport::AgentPort::publish_estimate
@@ -135,7 +134,7 @@
 //! [`AgentPort::read_neighbours`]: dptco_protocol::transport::AgentPort::read_neighbours
 //! [`AgentPort::report_done`]: dptco_protocol::transport::AgentPort::report_done
 //! [`AgentPort::wait_neighbours`]: dptco_protocol::transport::AgentPort::wait_neighbours
-//! [`TickKind::RunTick`]: dptco_protocol::wire::TickKind::RunTick
+//! [`TickKind::RunTick`]: dptco_wire::message::TickKind::RunTick
 //! [`CoordinatorPort::wait_all_ready`]: dptco_protocol::transport::CoordinatorPort::wait_all_ready
 //! [`CoordinatorPort::broadcast`]: dptco_protocol::transport::CoordinatorPort::broadcast
 //! [`CoordinatorPort::wait_round`]: dptco_protocol::transport::CoordinatorPort::wait_round
@@ -147,9 +146,7 @@ mod error;
 mod listing;
 mod names;
 mod observer;
-pub mod placement;
 mod ports;
-pub mod probe;
 mod runs;
 mod services;
 mod transport;
@@ -164,7 +161,6 @@ pub use coordinator::CoordinatorLink;
 pub use error::IpcError;
 pub use listing::{
     NodeInfo, ObservedSample, PortInfo, PortRole, ServiceInfo, ServicePattern, TypeInfo,
-    WireMessage,
 };
 pub use names::{
     agent_node_name, iceoryx_config, Svc, COORDINATOR_NODE_NAME, LIVENESS_PERIOD, OBSERVER_BUFFER,

@@ -1,7 +1,7 @@
 //! What an [`crate::Observer`] reports about a run: its services, ports and nodes as iceoryx2
 //! lists them, and the samples it saw, decoded with the wire types.
 
-use dptco_protocol::wire::{Done, EstimateHeader, PublicKey, WireTick};
+use dptco_wire::message::WireMessage;
 
 /// Messaging pattern of a service, from its static configuration.
 #[derive(Debug, Clone, PartialEq, Eq, Hash)]
@@ -129,24 +129,6 @@ pub struct PortInfo {
     pub node: Option<NodeInfo>,
     /// Publishers only: the longest slice the publisher can send, in elements.
     pub max_slice_len: Option<usize>,
-}
-
-/// The content of an observed sample, decoded with the wire types.
-#[derive(Debug, Clone, PartialEq)]
-pub enum WireMessage {
-    /// A sample of the clock service.
-    Tick(WireTick),
-    /// A sample of the done service.
-    Done(Done),
-    /// A sample of an estimate service: its header and its `varpi` values.
-    Estimate {
-        /// Round tag and sender index.
-        header: EstimateHeader,
-        /// The estimate.
-        varpi: Vec<f64>,
-    },
-    /// A sample of a key service (masked mode): an agent's public key.
-    PublicKey(PublicKey),
 }
 
 /// A sample seen by an [`crate::Observer`].

@@ -5,12 +5,11 @@
 use crate::error::{open_error, port_error, receive_error, IpcError};
 use crate::listing::{
     NodeInfo, ObservedSample, PortInfo, PortRole, ServiceInfo, ServicePattern, TypeInfo,
-    WireMessage,
 };
 use crate::names::{iceoryx_config, Svc, OBSERVER_BUFFER, OBSERVER_NODE_NAME};
 use crate::services::{create_node, TypedPubSub};
 use crate::wait::list_nodes;
-use dptco_protocol::wire::{Done, EstimateHeader, PublicKey, WireTick};
+use dptco_wire::message::{Done, EstimateHeader, PublicKey, WireMessage, WireTick};
 use iceoryx2::config::Config;
 use iceoryx2::node::NodeView;
 use iceoryx2::port::listener::Listener;
@@ -100,7 +99,7 @@ struct EventPort {
 /// A read-only observer of a whole run, in the run's [`crate::OBSERVER_SLOTS`].
 ///
 /// [`Observer::attach`] lists every service of the run's iceoryx2 domain, opens the ones whose
-/// message types it knows (the wire types of [`dptco_protocol::wire`]) and creates one subscriber or
+/// message types it knows (the wire types of [`dptco_wire::message`]) and creates one subscriber or
 /// listener on each; it never creates a publisher or a notifier. Then alternate
 /// [`Observer::wait`] and [`Observer::drain`]. The publishers, and thereby the sender of every
 /// sample, are resolved to their nodes while they are connected ([`Observer::publishers`]).

@@ -14,7 +14,7 @@ use crate::names::{
     OBSERVER_SLOTS,
 };
 use dptco_protocol::transport::RunConfig;
-use dptco_protocol::wire::{Done, EstimateHeader, PublicKey, WireTick};
+use dptco_wire::message::{Done, EstimateHeader, PublicKey, WireTick};
 use iceoryx2::config::Config;
 use iceoryx2::port::listener::Listener;
 use iceoryx2::port::notifier::Notifier;

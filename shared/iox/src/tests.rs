@@ -6,16 +6,15 @@ use crate::names::{estimate_service_name, iceoryx_config, service_name, Svc};
 use crate::services::create_node;
 use crate::{
     agent_node_name, cleanup_run, leftover_files, AgentLink, CoordinatorLink, Iceoryx2, IpcError,
-    ObservedSample, Observer, PortRole, WireMessage, COORDINATOR_NODE_NAME, LIVENESS_PERIOD,
-    OBSERVER_NODE_NAME,
+    ObservedSample, Observer, PortRole, COORDINATOR_NODE_NAME, LIVENESS_PERIOD, OBSERVER_NODE_NAME,
 };
 use dptco_engine::clock::Tick;
 use dptco_protocol::neighbours::Missing;
-use dptco_protocol::tag::Tag;
 use dptco_protocol::transport::{
     AgentPort, Command, ConfigError, CoordinatorPort, LinkOptions, RoundError, RunConfig, Transport,
 };
-use dptco_protocol::wire::{Done, DoneKind, EstimateHeader, PublicKey, TickKind};
+use dptco_wire::message::{Done, DoneKind, EstimateHeader, PublicKey, TickKind, WireMessage};
+use dptco_wire::tag::Tag;
 use iceoryx2::node::Node;
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::service::port_factory::publish_subscribe::PortFactory as PubSubService;

@@ -94,13 +94,6 @@ pub(crate) fn list_nodes(
     })
 }
 
-/// Whether process `pid` exists (a zombie counts; its parent reaps it at once).
-pub(crate) fn process_exists(pid: i32) -> bool {
-    // SAFETY: signal 0 only checks that the process exists and may be signalled.
-    let rc = unsafe { libc::kill(pid, 0) };
-    rc == 0 || std::io::Error::last_os_error().raw_os_error() == Some(libc::EPERM)
-}
-
 /// Position of `name` in `names`.
 fn index_of(names: &[String], name: &NodeName) -> Option<usize> {
     names.iter().position(|n| n == name.as_str())

@@ -26,8 +26,9 @@
 use dptco_engine::generator::Scheme;
 use dptco_engine::objective::Objective;
 use dptco_engine::solver;
-use dptco_formats::recording::{Recording, WireRecord};
+use dptco_formats::recording::Recording;
 use dptco_formats::topology::Topology;
+use dptco_wire::message::{TickKind, WireMessage};
 use nalgebra::{DMatrix, DVector};
 use serde::Serialize;
 use std::collections::BTreeMap;
@@ -138,14 +139,13 @@ pub fn restrict(
         .records
         .iter()
         .filter(|r| match r {
-            WireRecord::Tick { .. } => true,
-            WireRecord::Done { agent, .. } => match view {
+            WireMessage::Tick(_) => true,
+            WireMessage::Done(d) => match view {
                 View::Coordinator => true,
-                _ => own == Some(*agent as usize),
+                _ => own == Some(d.agent as usize),
             },
-            WireRecord::Estimate { agent, .. } | WireRecord::PublicKey { agent, .. } => {
-                sees(*agent)
-            }
+            WireMessage::Estimate { header, .. } => sees(header.agent),
+            WireMessage::PublicKey(key) => sees(key.agent),
         })
         .cloned()
         .collect();
@@ -234,10 +234,10 @@ fn steps(rec: &Recording) -> BTreeMap<u64, f64> {
     rec.records
         .iter()
         .filter_map(|r| match r {
-            // A round of the per-stage protocol (kind 0) or a whole tick (kind 4, per-tick).
-            WireRecord::Tick {
-                kind: 0 | 4, tick, ..
-            } => Some((tick.k, tick.h)),
+            // A round of the per-stage protocol or a whole tick (per-tick).
+            WireMessage::Tick(t) if matches!(t.kind(), Some(TickKind::Run | TickKind::RunTick)) => {
+                Some((t.k, t.h))
+            }
             _ => None,
         })
         .collect()
@@ -581,6 +581,7 @@ mod tests {
     use super::*;
     use dptco_engine::generator::Generator;
     use dptco_formats::recording::{Header, VERSION};
+    use dptco_wire::message::{EstimateHeader, WireTick};
 
     fn ring(n: usize) -> Topology {
         dptco_formats::topology::ring(n).unwrap()
@@ -604,12 +605,14 @@ mod tests {
             .map(|i| Generator::new(scheme, vec![0.3 * i as f64, -0.2], p0[i].clone()))
             .collect();
         let mut records = Vec::new();
-        let publish = |gens: &[Generator], k: u64, stage: u32, records: &mut Vec<WireRecord>| {
+        let publish = |gens: &[Generator], k: u64, stage: u32, records: &mut Vec<WireMessage>| {
             for (i, g) in gens.iter().enumerate() {
-                records.push(WireRecord::Estimate {
-                    agent: i as u32,
-                    k,
-                    stage,
+                records.push(WireMessage::Estimate {
+                    header: EstimateHeader {
+                        k,
+                        stage,
+                        agent: i as u32,
+                    },
                     varpi: g.stage_varpi().to_vec(),
                 });
             }
@@ -618,16 +621,13 @@ mod tests {
         let h = 0.05;
         for k in 0..300u64 {
             for st in 0..scheme.stages() {
-                records.push(WireRecord::Tick {
-                    kind: 0,
-                    stage: st as u32,
-                    tick: dptco_engine::clock::Tick {
-                        k,
-                        h,
-                        mu: 1.0,
-                        ..Default::default()
-                    },
-                });
+                let tick = dptco_engine::clock::Tick {
+                    k,
+                    h,
+                    mu: 1.0,
+                    ..Default::default()
+                };
+                records.push(WireMessage::Tick(WireTick::round(&tick, st as u32)));
                 let board: Vec<Vec<f64>> = gens.iter().map(|g| g.stage_varpi().to_vec()).collect();
                 for (i, g) in gens.iter_mut().enumerate() {
                     let inputs: Vec<(&[f64], f64)> = topo
@@ -664,7 +664,7 @@ mod tests {
         assert!(coordinator
             .records
             .iter()
-            .all(|r| matches!(r, WireRecord::Tick { .. })));
+            .all(|r| matches!(r, WireMessage::Tick(_))));
         let neighbour = restrict(&rec, View::Neighbour(2), &topo).unwrap();
         let seen: Vec<u32> = neighbour.varpi_tables().keys().copied().collect();
         assert_eq!(seen, vec![1, 2, 3]);

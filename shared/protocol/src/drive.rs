@@ -30,16 +30,16 @@
 //! where the rejected attempt started). The engine saves and restores its own state and
 //! gives a step's row once the next tick (or the stop) shows that it was accepted.
 
-use crate::tag::Tag;
 use crate::transport::{AgentPort, Command, CoordinatorPort, RoundError, KEY_LEN};
-use crate::wire::Done;
 use dptco_engine::clock::{Schedule, Tick};
 use dptco_engine::engine::{AgentEngine, EngineError, Row, StageOutcome};
 use dptco_engine::step_control::{AdaptiveTicks, StepError};
-use dptco_formats::output::Failure;
-use dptco_formats::pace::{LatePolicy, Pace, TickTiming};
-use dptco_formats::rounds::Protocol;
 use dptco_privacy::masks::{self, KeyPair, PrivacyError};
+use dptco_wire::failure::Failure;
+use dptco_wire::message::Done;
+use dptco_wire::pace::{LatePolicy, Pace, TickTiming};
+use dptco_wire::protocol::Protocol;
+use dptco_wire::tag::Tag;
 use std::time::{Duration, Instant};
 use thiserror::Error;
 

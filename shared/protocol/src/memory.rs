@@ -8,13 +8,13 @@
 //! transport with the same loops as the processes ([`crate::drive`]).
 
 use crate::neighbours::{Missing, NeighbourBuffer, Offered};
-use crate::tag::Tag;
 use crate::transport::{
     deadline_missed, worst_norm, AgentPort, Command, ConfigError, CoordinatorPort, LinkOptions,
     RoundError, RunConfig, Transport, KEY_LEN,
 };
-use crate::wire::{Done, DoneKind, TickKind, WireTick};
 use dptco_engine::clock::Tick;
+use dptco_wire::message::{Done, DoneKind, TickKind, WireTick};
+use dptco_wire::tag::Tag;
 use std::cell::RefCell;
 use std::collections::VecDeque;
 use std::rc::Rc;

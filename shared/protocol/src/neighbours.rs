@@ -8,7 +8,7 @@
 //! [`NeighbourBuffer::take_kept`] first and then feeds it received samples with
 //! [`NeighbourBuffer::offer`] until one matches.
 
-use crate::tag::Tag;
+use dptco_wire::tag::Tag;
 use std::cmp::Ordering;
 
 /// A message a round needs from a neighbour that is not there: the same for every transport.

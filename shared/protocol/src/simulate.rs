@@ -13,9 +13,9 @@ use crate::memory::{Memory, MemoryAgent, MemoryError};
 use crate::transport::{LinkOptions, RunConfig, Transport};
 use dptco_engine::clock::{Schedule, Spacing};
 use dptco_engine::engine::{AgentEngine, EngineError, Row};
-use dptco_formats::output::Failure;
 use dptco_formats::scenario::{PrivateSpec, Scenario, ScenarioError};
 use dptco_privacy::masks::KeyPair;
+use dptco_wire::failure::Failure;
 use std::time::{Duration, Instant};
 use thiserror::Error;
 
@@ -210,10 +210,10 @@ fn run_scheduled(
         stage_timeout: Duration::ZERO,
         // On one thread an agent cannot wait for a neighbour's stage, so the simulator drives
         // stage by stage; the per-tick protocol computes the same values in the same order.
-        protocol: dptco_formats::rounds::Protocol::PerStage,
+        protocol: dptco_wire::protocol::Protocol::PerStage,
         agent_ids: topo.agents(),
-        pace: dptco_formats::pace::Pace::AsFast,
-        on_late: dptco_formats::pace::LatePolicy::Report,
+        pace: dptco_wire::pace::Pace::AsFast,
+        on_late: dptco_wire::pace::LatePolicy::Report,
     };
     // The agent's own account of a failure says more than the report the clock received.
     let mut agent_failure: Option<Failure> = None;

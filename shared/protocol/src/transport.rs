@@ -10,9 +10,9 @@
 //! Implementations: `dptco-iox` (iceoryx2 shared memory, one host) and [`crate::memory`] (one
 //! process, for the simulator and for tests of the protocol itself).
 
-use crate::tag::Tag;
 use dptco_engine::clock::Tick;
 use dptco_formats::topology::Topology;
+use dptco_wire::tag::Tag;
 use std::collections::HashSet;
 use std::time::Instant;
 use thiserror::Error;
@@ -181,7 +181,7 @@ pub enum RoundError<E> {
         /// neighbour's estimate (per-tick protocol).
         waiting: Vec<usize>,
     },
-    /// The agent reported a non-zero status ([`crate::wire::Done`]'s status codes).
+    /// The agent reported a non-zero status ([`dptco_wire::message::Done`]'s status codes).
     #[error("agent {agent} reported status {status}")]
     Reported {
         /// Agent index.
@@ -262,7 +262,7 @@ pub trait CoordinatorPort {
     /// an error, died or missed `deadline`. At the deadline, agents that said they were
     /// waiting for a neighbour ([`AgentPort::report_waiting`]) are named after those that
     /// did not. Returns the largest error norm the reports carry ([`worst_norm`] over
-    /// [`crate::wire::Done::error_norm`]; 0 outside error-controlled ticks).
+    /// [`dptco_wire::message::Done::error_norm`]; 0 outside error-controlled ticks).
     fn wait_round(&mut self, tag: Tag, deadline: Instant) -> Result<f64, RoundError<Self::Error>>;
 
     /// Ends the run normally: every agent's next [`AgentPort::wait_tick`] returns
@@ -320,7 +320,7 @@ pub trait AgentPort {
     /// that holds the others up, not those that wait on it.
     fn report_waiting(&mut self, tag: Tag) -> Result<(), Self::Error>;
 
-    /// Reports round `tag` to the coordinator with `status` ([`crate::wire::Done`]'s codes)
+    /// Reports round `tag` to the coordinator with `status` ([`dptco_wire::message::Done`]'s codes)
     /// and `error_norm` (the step's local error estimate at the last stage of an
     /// error-controlled tick, else 0).
     fn report_done(&mut self, tag: Tag, status: u32, error_norm: f64) -> Result<(), Self::Error>;

@@ -7,12 +7,12 @@ use crate::keys;
 use crate::session::{open_session, Feed, Inbox, Incoming, Outlet, Role, SessionSpec};
 use crate::transport::ZenohLink;
 use dptco_engine::clock::Tick;
-use dptco_protocol::tag::Tag;
 use dptco_protocol::transport::{
     deadline_missed, worst_norm, CoordinatorPort, RoundError, RunConfig,
 };
-use dptco_protocol::wire::envelope::{open, NetMessage};
-use dptco_protocol::wire::{Done, DoneKind, TickKind, WireTick};
+use dptco_wire::envelope::{open, NetMessage};
+use dptco_wire::message::{Done, DoneKind, TickKind, WireTick};
+use dptco_wire::tag::Tag;
 use std::time::{Duration, Instant};
 use zenoh::liveliness::LivelinessToken;
 use zenoh::pubsub::Subscriber;

@@ -3,7 +3,7 @@
 
 use dptco_protocol::neighbours::Missing;
 use dptco_protocol::transport::ConfigError;
-use dptco_protocol::wire::envelope::EnvelopeError;
+use dptco_wire::envelope::EnvelopeError;
 use thiserror::Error;
 
 /// A failure of the zenoh transport.

@@ -10,7 +10,7 @@
 //!
 //! A star over TCP: the coordinator's session is a zenoh router listening on the run's
 //! endpoint (`--listen`), every agent's session a client connected to it (`--connect`).
-//! Scouting is off. Every message is a [`NetMessage`](dptco_protocol::wire::envelope) in an
+//! Scouting is off. Every message is a [`NetMessage`](dptco_wire::envelope) in an
 //! envelope: versioned postcard, authenticated with the run key.
 //!
 //! | key expression               | message           | publisher        | subscribers                |

@@ -7,7 +7,7 @@
 //! keygen` writes one to a file (mode 0600) that is copied to every host and named with
 //! `--run-key FILE`.
 
-use dptco_protocol::wire::envelope::{RunKey, RUN_KEY_LEN};
+use dptco_wire::envelope::{RunKey, RUN_KEY_LEN};
 use std::io::Write;
 use std::os::unix::fs::OpenOptionsExt;
 use std::path::Path;

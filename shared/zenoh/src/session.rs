@@ -9,7 +9,7 @@
 //! never polls.
 
 use crate::error::{reason, ZenohError};
-use dptco_protocol::wire::envelope::{seal_version, NetMessage, RunKey};
+use dptco_wire::envelope::{seal_version, NetMessage, RunKey};
 use std::sync::mpsc::{self, Receiver, RecvTimeoutError, Sender};
 use std::time::{Duration, Instant};
 use zenoh::pubsub::{Publisher, Subscriber};

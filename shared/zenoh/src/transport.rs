@@ -5,7 +5,7 @@ use crate::agent::ZenohAgent;
 use crate::coordinator::ZenohCoordinator;
 use crate::error::ZenohError;
 use dptco_protocol::transport::{LinkOptions, RunConfig, Transport};
-use dptco_protocol::wire::envelope::{RunKey, WIRE_VERSION};
+use dptco_wire::envelope::{RunKey, WIRE_VERSION};
 use std::time::{Duration, Instant};
 
 /// The link settings of a networked run.

@@ -29,10 +29,10 @@
 //! 2 on bad arguments.
 
 use dptco_iox::{
-    NodeInfo, ObservedSample, Observer, PortInfo, ServiceInfo, TypeInfo, WireMessage,
-    COORDINATOR_NODE_NAME, LIVENESS_PERIOD,
+    NodeInfo, ObservedSample, Observer, PortInfo, ServiceInfo, TypeInfo, COORDINATOR_NODE_NAME,
+    LIVENESS_PERIOD,
 };
-use dptco_protocol::wire::TickKind;
+use dptco_wire::message::{TickKind, WireMessage};
 use serde_json::{json, Value};
 use std::io::Write;
 use std::path::PathBuf;

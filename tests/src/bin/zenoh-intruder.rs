@@ -7,8 +7,8 @@
 //! zenoh-intruder ENDPOINT KEY_EXPR (garbage|forged-tick|forged-estimate)
 //! ```
 
-use dptco_protocol::wire::envelope::{seal, NetMessage, RunKey};
-use dptco_protocol::wire::{EstimateHeader, TickKind, WireTick};
+use dptco_wire::envelope::{seal, NetMessage, RunKey};
+use dptco_wire::message::{EstimateHeader, TickKind, WireTick};
 use std::time::Duration;
 use zenoh::Wait;
 

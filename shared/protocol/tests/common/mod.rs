@@ -4,10 +4,11 @@
 #![allow(dead_code)]
 
 use dptco_engine::engine::{AgentEngine, Row};
-use dptco_formats::output::{self, AgentOutcome, Failure, RunRecord, Summary};
+use dptco_formats::output::{AgentOutcome, RunRecord, Summary};
 use dptco_formats::scenario::{Overrides, PrivateSpec, Scenario, PUBLIC_FILE};
 use dptco_formats::topology::Topology;
 use dptco_protocol::simulate::{self, Simulation};
+use dptco_wire::failure::Failure;
 use nalgebra::DMatrix;
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicUsize, Ordering};
@@ -202,7 +203,7 @@ pub fn summary_of(
         .map(|((p, r), &u)| AgentOutcome::from_rows(p.id, r, u))
         .collect();
     let record = RunRecord::new(scenario, "in-process", ticks, rounds, 0.0, failure);
-    output::summarize(scenario, privates, &outcomes, record).expect("summary")
+    dptco_plan::judge::summarize(scenario, privates, &outcomes, record).expect("summary")
 }
 
 /// Run a loaded scenario with [`simulate::run`] and summarise it.

@@ -44,7 +44,7 @@
 //! `|x0| exp(-r s_end)`, which ignores the initial error's direction, the other modes and the
 //! scheme's own decay per step, and is reported next to it.
 
-use crate::generator::Scheme;
+use dptco_engine::generator::Scheme;
 use nalgebra::{Complex, DMatrix, DVector, SymmetricEigen};
 
 /// Why the generator cannot be planned.

@@ -42,10 +42,10 @@
 //! `varpi` to the optimum `z*`, the two ends included (where the run starts and where it
 //! settles). In between, and for a run that overshoots that way, it is an estimate.
 
-use crate::scenario::{PrivateSpec, Scenario, ScenarioError, MAX_TICKS};
 use dptco_engine::clock::Schedule;
 use dptco_engine::generator::Scheme;
 use dptco_engine::solver;
+use dptco_formats::scenario::{PrivateSpec, Scenario, ScenarioError, MAX_TICKS};
 use nalgebra::{DMatrix, SymmetricEigen};
 
 /// The real extent of the complex modes that the coupling through `p` adds: they lie in the
@@ -339,7 +339,7 @@ fn round_down(x: f64) -> f64 {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::topology;
+    use dptco_formats::topology;
     use std::path::Path;
 
     /// Two agents on one edge of weight `w`, scalar quadratics `a_i (z - b_i)^2`
@@ -349,7 +349,7 @@ mod tests {
         let text = format!(
             "name = \"pair\"\ntopology = \"t.toml\"\ndimension = 1\nT = 1.0\n[gains]\nalpha = {{ family = \"linear\", k = 10.0 }}\n[schedule]\n{schedule}\n[end]\neps = 1e-3\n"
         );
-        let spec = crate::scenario::parse_public(file, &text).unwrap();
+        let spec = dptco_formats::scenario::parse_public(file, &text).unwrap();
         let topo = topology::parse(
             &format!("name = \"pair\"\nagents = [1, 2]\nedges = [{{ between = [1, 2], weight = {w:e} }}]\n"),
             "t.toml",

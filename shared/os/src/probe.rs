@@ -14,7 +14,7 @@
 //! [`ROUND_TRIPS`] round trips, fewer once it has taken 5 ms, so the whole probe stays within
 //! a few tens of milliseconds even where a wake-up takes milliseconds.
 
-use crate::placement::{pin_self, schedule_self, Scheduling};
+use crate::sched::{pin_self, schedule_self, Scheduling};
 use std::io;
 use std::os::unix::net::UnixDatagram;
 use std::time::{Duration, Instant};
@@ -127,7 +127,7 @@ mod tests {
 
     #[test]
     fn the_probe_measures_positive_finite_costs_or_nothing_on_one_core() {
-        let cpus = crate::placement::run_cpus().unwrap();
+        let cpus = crate::sched::run_cpus().unwrap();
         let probe = measure(&cpus, Scheduling::Batch).unwrap();
         match probe {
             None => assert!(cpus.len() < 2, "{cpus:?}"),

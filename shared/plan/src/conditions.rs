@@ -10,9 +10,9 @@
 //!
 //! Each is checked on a logarithmic grid of `mu` from `mu(t0)` to `mu(t_end)`.
 
-use crate::scenario::{PrivateSpec, Scenario};
 use dptco_engine::controller::Controller;
 use dptco_engine::gains::GainFn;
+use dptco_formats::scenario::{PrivateSpec, Scenario};
 use nalgebra::DMatrix;
 
 /// The constants of Theorem the:auxi_genera for a scenario.

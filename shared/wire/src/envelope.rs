@@ -15,7 +15,7 @@
 //! The run key authenticates the run, not an agent within it: a process that holds it can
 //! speak for any member (see PRIVACY.md).
 
-use super::{Done, EstimateHeader, PublicKey, WireTick};
+use crate::message::{Done, EstimateHeader, PublicKey, WireTick};
 use serde::{Deserialize, Serialize};
 use thiserror::Error;
 
@@ -186,7 +186,7 @@ pub fn open(key: &RunKey, key_expr: &str, bytes: &[u8]) -> Result<NetMessage, En
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::wire::{DoneKind, TickKind};
+    use crate::message::{DoneKind, TickKind};
 
     fn key(byte: u8) -> RunKey {
         RunKey::from_bytes([byte; RUN_KEY_LEN])

@@ -1,6 +1,6 @@
 //! The accuracy planner for a scenario: from the public file and every private file, the
 //! generator's predicted error at `t_end`, its ticks and rounds, and the gains and step that
-//! reach a target error. The mathematics is `dptco_engine::planner`; this module turns the
+//! reach a target error. The mathematics is `dptco_plan::linear`; this module turns the
 //! files into its plain inputs (the centralised `z*`, the Hessians there, the weighted
 //! Laplacian, the initial errors) and puts the paper's sufficient condition eq. (par_alpha)
 //! next to the answer.
@@ -28,13 +28,13 @@
 //! scenario's own family and `max_step`, the smallest change.
 
 use crate::conditions;
-use crate::scenario::{PrivateSpec, Scenario, MAX_TICKS};
+use crate::linear::{self as planner, EqualSteps, Linearisation, PlannerError};
 use crate::stability;
 use dptco_engine::clock::{NaturalClock, Schedule, Spacing};
 use dptco_engine::gains::GainFn;
 use dptco_engine::generator::Scheme;
-use dptco_engine::planner::{self, EqualSteps, Linearisation, PlannerError};
 use dptco_engine::solver;
+use dptco_formats::scenario::{PrivateSpec, Scenario, MAX_TICKS};
 use nalgebra::DVector;
 use std::fmt;
 

@@ -7,7 +7,7 @@
 //! * an agent's estimate vector `varpi` as an `[f64]` slice of the run's dimension, preceded by
 //!   an [`EstimateHeader`], from an agent to its graph neighbours.
 //!
-//! In the masked privacy mode ([`dptco_privacy::masks`]) a fourth one does, once per agent before the
+//! In the masked privacy mode (`dptco-privacy`'s `masks`) a fourth one does, once per agent before the
 //! first tick: [`PublicKey`], an agent's X25519 public key, to its graph neighbours.
 //!
 //! Every type is `#[repr(C)]`, has no padding bytes (checked at compile time) and carries a
@@ -18,10 +18,8 @@
 //! (cost parameters, gradients, local constraints); keep it that way, it is a privacy
 //! requirement.
 //!
-//! Between hosts the same types travel inside an [`envelope`]: an explicit, versioned postcard
+//! Between hosts the same types travel inside an [`crate::envelope`]: an explicit, versioned postcard
 //! encoding, never a native memory layout.
-
-pub mod envelope;
 
 use crate::tag::Tag;
 use dptco_engine::clock::Tick;
@@ -292,6 +290,37 @@ pub struct PublicKey {
     pub agent: u32,
     /// The X25519 public key (Montgomery u-coordinate, little-endian).
     pub key: [u8; 32],
+}
+
+/// One message as it travelled on the wire, decoded with the wire types: what an observer of a
+/// run's services sees, and what a recording stores, sample by sample.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub enum WireMessage {
+    /// A clock tick (`dptco/<run>/clock`).
+    Tick(WireTick),
+    /// A done report (`dptco/<run>/done`).
+    Done(Done),
+    /// An estimate (`dptco/<run>/varpi/<agent>`): its header and its `varpi` values.
+    Estimate {
+        /// Round tag and sender index.
+        header: EstimateHeader,
+        /// The estimate.
+        varpi: Vec<f64>,
+    },
+    /// A public key (`dptco/<run>/key/<agent>`, masked privacy mode only).
+    PublicKey(PublicKey),
+}
+
+impl WireMessage {
+    /// The index of the agent that sent it; `None` for a tick (the coordinator's).
+    pub fn sender(&self) -> Option<u32> {
+        match self {
+            WireMessage::Tick(_) => None,
+            WireMessage::Done(d) => Some(d.agent),
+            WireMessage::Estimate { header, .. } => Some(header.agent),
+            WireMessage::PublicKey(k) => Some(k.agent),
+        }
+    }
 }
 
 const _: () = assert!(core::mem::size_of::<WireTick>() == 2 * 4 + 8 + 5 * 8);

@@ -3,8 +3,8 @@
 //! the calibration quoted in RELIABILITY.md.
 
 use dptco_formats::scenario::{Overrides, Scenario, ScenarioError};
-use dptco_formats::stability::{check_step, StepStability};
 use dptco_formats::{scaffold, topology};
+use dptco_plan::stability::{check_step, StepStability};
 use std::path::{Path, PathBuf};
 
 const SCENARIOS: [&str; 4] = [
