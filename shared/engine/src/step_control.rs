@@ -14,7 +14,8 @@
 //! Everything here is a pure function of the reported norms, so every process that sees the
 //! same norms makes the same ticks.
 
-use crate::clock::{NaturalClock, Tick};
+use crate::clock::natural::NaturalClock;
+use crate::clock::tick::Tick;
 use thiserror::Error;
 
 /// The safety factor of the step controller.
