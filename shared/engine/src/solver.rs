@@ -81,6 +81,33 @@ fn relative(gn: f64, scale: f64) -> f64 {
     }
 }
 
+/// The damped step from `z` along the Newton step `step`: `lambda` halves from `1/2` until
+/// `F(z + lambda step) <= f0 + 1e-4 lambda grad F . step` (Armijo, `f0 = F(z)`, `g = grad F(z)`);
+/// `None` once `lambda` falls below `1e-12`.
+fn backtrack(
+    objectives: &[Objective],
+    z: &[f64],
+    step: &DVector<f64>,
+    g: &DVector<f64>,
+    f0: f64,
+) -> Option<Vec<f64>> {
+    let mut lambda = 0.5;
+    loop {
+        let next: Vec<f64> = z
+            .iter()
+            .zip(step.iter())
+            .map(|(z, d)| z + lambda * d)
+            .collect();
+        if total(objectives, &next) <= f0 + 1e-4 * lambda * g.dot(step) {
+            return Some(next);
+        }
+        lambda *= 0.5;
+        if lambda < 1e-12 {
+            return None;
+        }
+    }
+}
+
 /// Minimise `sum_i f_i` from `start`. Returns `None` if the Hessian is singular or the
 /// iteration stalls before `||grad F|| <= 1e-11 sum_i ||grad f_i||` with a Newton step still
 /// longer than `1e-10 (1 + ||z||)`.
@@ -139,22 +166,7 @@ pub fn solve(objectives: &[Objective], start: &[f64]) -> Option<Optimum> {
             (g, scale) = (g_full, scale_full);
             continue;
         }
-        let mut lambda = 0.5;
-        loop {
-            let next: Vec<f64> = z
-                .iter()
-                .zip(step.iter())
-                .map(|(z, d)| z + lambda * d)
-                .collect();
-            if total(objectives, &next) <= f0 + 1e-4 * lambda * g.dot(&step) {
-                z = next;
-                break;
-            }
-            lambda *= 0.5;
-            if lambda < 1e-12 {
-                return None;
-            }
-        }
+        z = backtrack(objectives, &z, &step, &g, f0)?;
         (g, scale) = total_gradient(objectives, &z);
     }
     let gn = g.norm();
