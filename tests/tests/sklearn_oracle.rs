@@ -5,28 +5,47 @@
 //! 1e-6 for logistic regression. The two runs must be bit-identical, and the project's own
 //! centralised solver (`z*` in `summary.json`) must agree with scikit-learn to 1e-12.
 //!
-//! Without Python or scikit-learn the test fails and says how to install them.
+//! The interpreter is `$DPTCO_PYTHON` when set (`scripts/test.sh` sets it to the virtual
+//! environment it keeps under `target/` with the pinned packages), else `python3`. Without
+//! Python or scikit-learn the test fails and says how to get them.
 
 use dptco_tests::*;
 use std::path::Path;
 use std::process::Command;
 
-const INSTALL: &str = "pip install -r scripts/requirements.txt";
+/// The environment variable naming the Python interpreter of the oracle.
+const PYTHON_ENV: &str = "DPTCO_PYTHON";
+
+const INSTALL: &str = "run the suite with scripts/test.sh, which installs the pinned packages of \
+                       scripts/requirements.txt into a virtual environment under target/ and \
+                       passes its interpreter as DPTCO_PYTHON";
+
+/// The interpreter that runs the oracle, and where it came from.
+fn python() -> (String, &'static str) {
+    match std::env::var(PYTHON_ENV) {
+        Ok(p) if !p.is_empty() => (p, "$DPTCO_PYTHON"),
+        _ => (
+            "python3".to_string(),
+            "python3 on the PATH ($DPTCO_PYTHON is not set)",
+        ),
+    }
+}
 
 /// scikit-learn's coefficients for a scenario.
 fn oracle(scenario: &Path) -> (Vec<f64>, serde_json::Value) {
     let script = root().join("scripts/sklearn_oracle.py");
-    let out = Command::new("python3")
+    let (python, origin) = python();
+    let out = Command::new(&python)
         .arg(&script)
         .arg(scenario)
         .output()
         .unwrap_or_else(|e| {
-            panic!("cannot run python3 ({e}): the scikit-learn oracle needs Python 3.11 or newer with scikit-learn; install it with `{INSTALL}`")
+            panic!("cannot run {python} ({origin}): {e}; the scikit-learn oracle needs Python 3.11 or newer with scikit-learn: {INSTALL}")
         });
     let stderr = String::from_utf8_lossy(&out.stderr);
     assert!(
         out.status.success(),
-        "{} failed: {stderr}\nthe oracle needs scikit-learn and numpy: install them with `{INSTALL}`",
+        "{} failed under {python} ({origin}): {stderr}\nthe oracle needs scikit-learn and numpy: {INSTALL}",
         script.display()
     );
     let json: serde_json::Value = serde_json::from_slice(&out.stdout).expect("oracle JSON");
