@@ -5,10 +5,10 @@ use dptco_cli::transport::TransportArgs;
 use dptco_cli::{LogFormat, ScenarioArgs};
 use dptco_formats::pace::Pace;
 use dptco_formats::rounds::Protocol;
-use dptco_formats::scenario::ScenarioError;
+use dptco_formats::scenario::{Overrides, Scenario, ScenarioError};
 use dptco_iox::placement::{Placement, Scheduling};
 use dptco_privacy::attack::{StandIn, View};
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
 /// dptco coordinator: clock, launcher, simulator, scaffolder.
 #[derive(Debug, Parser)]
@@ -84,8 +84,9 @@ pub struct RunArgs {
     /// The transport and the run key.
     #[command(flatten)]
     pub transport: TransportArgs,
-    /// zenoh: the endpoint to listen on, where the agents connect, e.g. `tcp/0.0.0.0:7447`.
-    #[arg(long, value_name = "ENDPOINT", required_if_eq("transport", "zenoh"))]
+    /// zenoh: the endpoint to listen on, where the agents connect, e.g. `tcp/0.0.0.0:7447`
+    /// (required with `--transport zenoh`).
+    #[arg(long, value_name = "ENDPOINT")]
     pub listen: Option<String>,
     /// How fast ticks are released: `asfast` (the default, simulated time), `realtime` (tick
     /// k no earlier than (t_k - t0) wall seconds after the start) or `realtime:SPEED`
@@ -273,10 +274,102 @@ pub struct ScaffoldArgs {
     /// Problem dimension m.
     #[arg(long, default_value_t = 2)]
     pub dimension: usize,
+    /// Replace a scenario already in the output directory: its `scenario.toml`,
+    /// `topology.toml` and `private/agent-<id>.toml` files are removed first (nothing else).
+    #[arg(long)]
+    pub force: bool,
+}
+
+/// Flags that cannot go together (or a flag that the chosen transport cannot honour): bad
+/// input, exit code 2, like clap's own usage errors.
+#[derive(Debug)]
+pub struct BadFlags(pub String);
+
+impl std::fmt::Display for BadFlags {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(&self.0)
+    }
+}
+
+impl std::error::Error for BadFlags {}
+
+/// The scenario of `--scenario DIR` with the flags' overrides. A `DIR` that does not exist
+/// (a misspelt name) is refused with the scenarios found next to it, or under `scenarios/`.
+pub fn load_scenario(args: &ScenarioArgs) -> anyhow::Result<Scenario> {
+    load_scenario_dir(&args.scenario, &args.overrides())
+}
+
+/// [`Scenario::load`], with the neighbouring scenarios named when `dir` does not exist.
+pub fn load_scenario_dir(dir: &Path, overrides: &Overrides) -> anyhow::Result<Scenario> {
+    match Scenario::load(dir, overrides) {
+        Ok(scenario) => Ok(scenario),
+        Err(e) if !dir.exists() => {
+            let hint = match nearby_scenarios(dir) {
+                Some((place, names)) => format!(
+                    "there is no scenario directory {}; did you mean one of: {} (in {}/)",
+                    dir.display(),
+                    names.join(", "),
+                    place.display()
+                ),
+                None => format!("there is no scenario directory {}", dir.display()),
+            };
+            Err(anyhow::Error::new(e).context(hint))
+        }
+        Err(e) => Err(e.into()),
+    }
+}
+
+/// The scenario directories (those holding a `scenario.toml`) next to `dir`, else under
+/// `scenarios/` of the working directory: where they are and their names, the closest to
+/// `dir`'s name first. `None` if there are none.
+fn nearby_scenarios(dir: &Path) -> Option<(PathBuf, Vec<String>)> {
+    let wanted = dir
+        .file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_default();
+    let parent = match dir.parent() {
+        Some(p) if !p.as_os_str().is_empty() => p.to_path_buf(),
+        _ => PathBuf::from("."),
+    };
+    [parent, PathBuf::from("scenarios")]
+        .into_iter()
+        .find_map(|place| {
+            let mut names: Vec<String> = std::fs::read_dir(&place)
+                .ok()?
+                .filter_map(|entry| {
+                    let entry = entry.ok()?;
+                    entry
+                        .path()
+                        .join("scenario.toml")
+                        .is_file()
+                        .then(|| entry.file_name().to_string_lossy().into_owned())
+                })
+                .collect();
+            names.sort_by_key(|n| (edit_distance(n, &wanted), n.clone()));
+            (!names.is_empty()).then_some((place, names))
+        })
+}
+
+/// Levenshtein distance between two names, in characters.
+fn edit_distance(a: &str, b: &str) -> usize {
+    let b: Vec<char> = b.chars().collect();
+    let mut row: Vec<usize> = (0..=b.len()).collect();
+    for (i, ca) in a.chars().enumerate() {
+        let mut diagonal = row[0];
+        row[0] = i + 1;
+        for (j, &cb) in b.iter().enumerate() {
+            let above = row[j + 1];
+            row[j + 1] = (diagonal + usize::from(ca != cb))
+                .min(above + 1)
+                .min(row[j] + 1);
+            diagonal = above;
+        }
+    }
+    row[b.len()]
 }
 
 /// Exit code for an error: 2 for bad input (files, fields, an invalid `--run` id, an output
-/// directory that is refused), 1 otherwise.
+/// directory that is refused, flags that cannot go together), 1 otherwise.
 pub fn exit_code(e: &anyhow::Error) -> u8 {
     use dptco_iox::IpcError;
     use dptco_protocol::transport::ConfigError;
@@ -295,6 +388,7 @@ pub fn exit_code(e: &anyhow::Error) -> u8 {
                 .is_some()
             || c.downcast_ref::<dptco_zenoh::run_key::RunKeyFileError>()
                 .is_some()
+            || c.downcast_ref::<BadFlags>().is_some()
             || bad_run_id(c)
     }) {
         2

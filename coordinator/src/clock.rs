@@ -6,13 +6,12 @@
 //! paced in real time) and `clock.csv`, its log of when each tick was due, released and completed.
 //! The launcher completes that summary after the run.
 
-use crate::cli::RunArgs;
+use crate::cli::{BadFlags, RunArgs};
 use anyhow::{Context, Result};
 use dptco_cli::transport::TransportKind;
 use dptco_engine::clock::Tick;
 use dptco_formats::output::{self, RunRecord};
 use dptco_formats::pace::{self, PaceRecord};
-use dptco_formats::scenario::Scenario;
 use dptco_iox::Iceoryx2;
 use dptco_protocol::drive::{self, ClockOutcome, ClockPlan};
 use dptco_protocol::transport::{LinkOptions, RunConfig, Transport};
@@ -31,7 +30,17 @@ const PROGRESS_PERIOD: Duration = Duration::from_millis(100);
 
 /// Drive one run.
 pub fn run(args: &RunArgs) -> Result<()> {
-    let scenario = Scenario::load(&args.scenario.scenario, &args.scenario.overrides())?;
+    // Checked here rather than by clap: its usage line would show every flag given (`--run`,
+    // `--out`) as if it were required too.
+    if args.transport.transport == TransportKind::Zenoh && args.listen.is_none() {
+        return Err(BadFlags(
+            "--transport zenoh needs --listen ENDPOINT, where the coordinator listens and the \
+             agents connect (e.g. tcp/0.0.0.0:7447)"
+                .into(),
+        )
+        .into());
+    }
+    let scenario = crate::cli::load_scenario(&args.scenario)?;
     crate::limits::ensure_open_files(&scenario)?;
     let topo = &scenario.topology;
     let spec = &scenario.spec;

@@ -15,7 +15,7 @@
 //! the choice is logged and, after the run, recorded in `summary.json` (`placement`).
 
 use crate::analysis;
-use crate::cli::LaunchArgs;
+use crate::cli::{BadFlags, LaunchArgs};
 use crate::clock::{PROGRESS, SERVICES_READY};
 use crate::record::RECORDER_ATTACHED;
 use anyhow::{bail, Context, Result};
@@ -42,7 +42,7 @@ type Exit = (String, std::io::Result<ExitStatus>);
 
 /// Launch a run and report its results.
 pub fn run(args: &LaunchArgs, log_format: LogFormat) -> Result<()> {
-    let scenario = Scenario::load(&args.scenario.scenario, &args.scenario.overrides())?;
+    let scenario = crate::cli::load_scenario(&args.scenario)?;
     // Pre-flight: every private file must be valid before any process starts, unless this
     // machine is not to read them (then each agent checks its own).
     if args.no_preflight {
@@ -219,12 +219,15 @@ impl NetworkRun {
     fn prepare(args: &LaunchArgs) -> Result<Option<NetworkRun>> {
         if args.transport.transport != TransportKind::Zenoh {
             if args.listen.is_some() {
-                bail!("--listen is for --transport zenoh");
+                return Err(BadFlags("--listen is for --transport zenoh".into()).into());
             }
             return Ok(None);
         }
         if args.record {
-            bail!("--record observes the iceoryx2 services of a run; it is not available with --transport zenoh");
+            return Err(BadFlags(
+                "--record observes the iceoryx2 services of a run; it is not available with --transport zenoh".into(),
+            )
+            .into());
         }
         let listen = match &args.listen {
             Some(endpoint) => endpoint.clone(),

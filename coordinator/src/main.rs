@@ -20,10 +20,7 @@ use clap::Parser;
 use std::process::ExitCode;
 
 fn summarize(args: &cli::SummarizeArgs) -> anyhow::Result<()> {
-    let scenario = dptco_formats::scenario::Scenario::load(
-        &args.scenario.scenario,
-        &args.scenario.overrides(),
-    )?;
+    let scenario = cli::load_scenario(&args.scenario)?;
     let _out = output_dir::claim_to_read(&args.out, "coordinator summarize")?;
     let missing = analysis::missing_private_files(&scenario);
     if !missing.is_empty() {
@@ -49,6 +46,22 @@ fn keygen(args: &cli::KeygenArgs) -> anyhow::Result<()> {
     Ok(())
 }
 
+/// The error and its causes, as `{:#}` prints them, less a cause that its outer message
+/// already ends with (an error that quotes its own source would otherwise show it twice).
+fn message(e: &anyhow::Error) -> String {
+    let mut text = String::new();
+    for cause in e.chain() {
+        let part = cause.to_string();
+        if text.is_empty() {
+            text = part;
+        } else if !text.ends_with(&part) {
+            text.push_str(": ");
+            text.push_str(&part);
+        }
+    }
+    text
+}
+
 fn main() -> ExitCode {
     let cli = cli::Cli::parse();
     cli.log_format.init();
@@ -69,7 +82,7 @@ fn main() -> ExitCode {
     match result {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
-            eprintln!("coordinator: error: {e:#}");
+            eprintln!("coordinator: error: {}", message(&e));
             ExitCode::from(cli::exit_code(&e))
         }
     }

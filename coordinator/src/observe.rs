@@ -7,13 +7,12 @@
 use crate::cli::ObserveArgs;
 use anyhow::{bail, Context, Result};
 use dptco_formats::recording::Recording;
-use dptco_formats::scenario::Scenario;
 use dptco_privacy::attack::{self, Quadratic, Reconstruction, ScalarQuadratic, Score, Strategy};
 use serde_json::json;
 
 /// Run the attack and print what it found.
 pub fn run(args: &ObserveArgs) -> Result<()> {
-    let scenario = Scenario::load(&args.scenario.scenario, &args.scenario.overrides())?;
+    let scenario = crate::cli::load_scenario(&args.scenario)?;
     let topo = &scenario.topology;
     let full = Recording::read(&args.recording)?;
     if full.header.agent_ids != topo.agents() {

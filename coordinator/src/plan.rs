@@ -2,7 +2,7 @@
 //! prediction of `simulate` and `launch`. Both read every private file.
 
 use crate::cli::PlanArgs;
-use anyhow::{bail, Result};
+use anyhow::Result;
 use dptco_formats::plan;
 use dptco_formats::scenario::{PrivateSpec, Scenario};
 
@@ -10,10 +10,13 @@ use dptco_formats::scenario::{PrivateSpec, Scenario};
 pub fn run(args: &PlanArgs) -> Result<()> {
     if let Some(t) = args.target {
         if !(t > 0.0 && t.is_finite()) {
-            bail!("--target must be a positive error, got {t}");
+            return Err(crate::cli::BadFlags(format!(
+                "--target must be a positive error, got {t}"
+            ))
+            .into());
         }
     }
-    let scenario = Scenario::load(&args.scenario.scenario, &args.scenario.overrides())?;
+    let scenario = crate::cli::load_scenario(&args.scenario)?;
     let privates = scenario.load_all_private()?;
     let plan = plan::plan(&scenario, &privates, args.target)?;
     print!("{plan}");

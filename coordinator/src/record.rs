@@ -5,7 +5,6 @@
 use crate::cli::{RecordingArgs, RunArgs};
 use anyhow::{Context, Result};
 use dptco_formats::recording::{self, Header, Recording, RecordingWriter, WireRecord};
-use dptco_formats::scenario::Scenario;
 use dptco_iox::{ObservedSample, Observer, WireMessage, COORDINATOR_NODE_NAME, LIVENESS_PERIOD};
 use dptco_protocol::wire::TickKind;
 use std::io::Write;
@@ -83,7 +82,7 @@ impl GapCheck {
 
 /// Record a run until its `Stop` or `Abort` tick, or until the coordinator is gone.
 pub fn run(args: &RunArgs) -> Result<()> {
-    let scenario = Scenario::load(&args.scenario.scenario, &args.scenario.overrides())?;
+    let scenario = crate::cli::load_scenario(&args.scenario)?;
     let _out = crate::output_dir::join_run(&args.out, "coordinator record", &args.run)?;
     let mut observer = Observer::attach(&args.run).context("cannot attach to the run")?;
     let path = args.out.join(recording::FILE_NAME);

@@ -86,5 +86,5 @@ fn locate(args: &ReportArgs, record: &RunRecord) -> Result<Scenario> {
         .topology
         .clone()
         .or_else(|| record.topology_file.clone().filter(|p| p.is_file()));
-    Ok(Scenario::load(&dir, &overrides(record, topology))?)
+    crate::cli::load_scenario_dir(&dir, &overrides(record, topology))
 }

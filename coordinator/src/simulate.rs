@@ -7,14 +7,13 @@ use crate::cli::SimulateArgs;
 use anyhow::{Context, Result};
 use dptco_formats::output::{self, AgentOutcome, RunRecord, TrajectoryWriter};
 use dptco_formats::pace::{self, TickTiming};
-use dptco_formats::scenario::Scenario;
 use dptco_privacy::masks::KeyPair;
 use dptco_protocol::simulate;
 use std::time::Instant;
 
 /// Run the scenario in this process and write the output directory.
 pub fn run(args: &SimulateArgs) -> Result<()> {
-    let scenario = Scenario::load(&args.scenario.scenario, &args.scenario.overrides())?;
+    let scenario = crate::cli::load_scenario(&args.scenario)?;
     let privates = scenario.load_all_private()?;
     dptco_formats::stability::check_step(&scenario, &privates)?;
     crate::plan::preflight(&scenario, &privates);

@@ -797,3 +797,107 @@ fn agent_and_clock_processes_refuse_bad_input_with_exit_code_2() {
     let words: Vec<&str> = words.iter().map(|p| p.to_str().unwrap()).collect();
     assert_refused(&o, "coordinator run with T < 0", &out, &run, &words);
 }
+
+/// Small things a new user meets, each bad input with exit code 2 and a message that says
+/// what to do: a run key file that exists (its cause said once), `--record` over zenoh,
+/// `coordinator run` over zenoh without `--listen` (no usage line that makes `--run` and
+/// `--out` look required), a scaffold over an existing scenario (`--force` replaces it), a
+/// misspelt scenario directory (the shipped scenarios are named).
+#[test]
+fn flags_that_cannot_go_together_and_misspelt_names_are_refused_with_what_to_do() {
+    let dir = scratch("bad-keygen");
+    let key = dir.join("run.key");
+    std::fs::write(&key, "already here\n").unwrap();
+    let o = coordinator(&["keygen", "--out", key.to_str().unwrap()]);
+    let stderr = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(2), "{stderr}");
+    assert!(stderr.contains(key.to_str().unwrap()), "{stderr}");
+    assert_eq!(stderr.matches("File exists").count(), 1, "{stderr}");
+    assert_eq!(std::fs::read_to_string(&key).unwrap(), "already here\n");
+
+    refused(
+        "--record over zenoh",
+        &scenario("quadratic-ring6"),
+        &["--transport", "zenoh", "--record"],
+        &["--record", "not available with --transport zenoh"],
+    );
+
+    let out = scratch("bad-listen").join("out");
+    let run = run_id("badlisten");
+    let o = coordinator(&[
+        "run",
+        "--scenario",
+        scenario("quadratic-ring6").to_str().unwrap(),
+        "--transport",
+        "zenoh",
+        "--run",
+        &run,
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    let stderr = assert_refused(
+        &o,
+        "coordinator run over zenoh without --listen",
+        &out,
+        &run,
+        &["--transport zenoh needs --listen ENDPOINT"],
+    );
+    assert!(!stderr.contains("--run <RUN>"), "{stderr}");
+
+    let sc = scratch("bad-scaffold").join("scenario");
+    let scaffold = |topology_name: &str, force: bool| {
+        let mut args = vec![
+            "scaffold",
+            "--seed",
+            "3",
+            "--out",
+            sc.to_str().unwrap(),
+            "--topology",
+        ];
+        let file = topology(topology_name);
+        args.push(file.to_str().unwrap());
+        if force {
+            args.push("--force");
+        }
+        coordinator(&args)
+    };
+    assert!(scaffold("ring24", false).status.success());
+    std::fs::write(sc.join("notes.txt"), "mine\n").unwrap();
+    let o = scaffold("ring6", false);
+    let stderr = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(2), "{stderr}");
+    assert!(
+        stderr.contains("already holds a scenario") && stderr.contains("--force"),
+        "{stderr}"
+    );
+    let o = scaffold("ring6", true);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let mut private: Vec<String> = std::fs::read_dir(sc.join("private"))
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .collect();
+    private.sort();
+    assert_eq!(
+        private,
+        (1..=6)
+            .map(|i| format!("agent-{i}.toml"))
+            .collect::<Vec<_>>(),
+        "--force replaces every private file of the scenario that was there"
+    );
+    assert_eq!(
+        std::fs::read_to_string(sc.join("notes.txt")).unwrap(),
+        "mine\n"
+    );
+    let sim = scratch("bad-scaffold-sim");
+    simulate(&sc, &sim, &["--eps", "0.1"]);
+    assert_eq!(summary(&sim)["agents"], 6);
+
+    let misspelt = root().join("scenarios/paper-exmple1");
+    let words = [
+        "there is no scenario directory",
+        misspelt.to_str().unwrap(),
+        "did you mean one of: paper-example1, paper-example2",
+        "quadratic-ring6",
+    ];
+    refused("a misspelt scenario directory", &misspelt, &[], &words);
+}

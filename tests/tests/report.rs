@@ -231,6 +231,13 @@ fn example1_report_draws_figures_2_to_4_and_the_generator_error() {
         links(&md, stem);
     }
     assert!(md.contains("Not drawn: no agent has a Section VI adaptive controller"));
+    // Captions are prose: no run of spaces (the tick-timing caption once had them).
+    links(&md, "tick-timing");
+    let spaced = md.lines().find(|l| l.contains("  "));
+    assert!(
+        spaced.is_none(),
+        "report.md has a run of spaces: {spaced:?}"
+    );
     let s = summary(&out);
     for needle in [
         "paper-example1".to_string(),

@@ -234,7 +234,11 @@ fn tick_timing(run: &RunData, dir: &Path) -> Result<Option<Outcome>, ReportError
         None => String::new(),
     };
     let caption = format!(
-        "Each tick's spacing t_(k+1) − t_k over the pace's speed (the wall time it may take)          and its measured latency (release to last report, from clock.csv), against          T + t0 − t on log-log axes. With ticks uniform in the natural clock the spacing          shrinks like T − t, so for a given latency there is a last instant the system keeps          up with: where the curves cross.{kept}"
+        "Each tick's spacing t_(k+1) − t_k over the pace's speed (the wall time it may take) \
+         and its measured latency (release to last report, from clock.csv), against \
+         T + t0 − t on log-log axes. With ticks uniform in the natural clock the spacing \
+         shrinks like T − t, so for a given latency there is a last instant the system keeps \
+         up with: where the curves cross.{kept}"
     );
     write(Kind::TickTiming, &fig, dir, caption, &[]).map(Some)
 }
