@@ -1,8 +1,8 @@
 #!/usr/bin/env python3
 """Regenerate the data scenarios from the data sets that scikit-learn bundles.
 
-    pip install -r scripts/requirements.txt
-    python3 scripts/data_scenarios.py            # writes scenarios/{breast-cancer,diabetes}-ring6/
+    python=$(bash scripts/pyenv.sh)   # target/pyenv, with the pinned scripts/requirements.txt
+    "$python" scripts/data_scenarios.py          # writes scenarios/{breast-cancer,diabetes}-ring6/
 
 For each data set it writes, under scenarios/<name>/:
 

@@ -14,7 +14,8 @@ the agents solve together:
   solver, so that the intercept is penalised like the other coefficients.
 
 Every agent must use the same family, label column and intercept setting. The requirements are
-pinned in scripts/requirements.txt: `pip install -r scripts/requirements.txt`.
+pinned in scripts/requirements.txt; `scripts/pyenv.sh` installs them into target/pyenv and prints its
+interpreter (scripts/test.sh runs it and passes the interpreter to the tests as DPTCO_PYTHON).
 """
 
 import csv
