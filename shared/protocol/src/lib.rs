@@ -5,11 +5,14 @@
 //!   [`transport::CoordinatorPort`], [`transport::AgentPort`]) and the run's shape
 //!   ([`transport::RunConfig`]);
 //! - [`drive`]: the coordinator's loop and the agent's loop, generic over the transport;
-//! - [`memory`]: the in-process transport;
+//! - [`clock`]: where the loops' time comes from ([`clock::Clock`]: the system's, or a virtual
+//!   one for tests);
+//! - [`memory`]: the in-process transport, on one thread or on threads;
 //! - [`simulate`]: a whole scenario in one process, the same loops over [`memory`].
 //!
 //! The messages, round tags and run-time words it speaks are `dptco-wire`'s.
 
+pub mod clock;
 pub mod drive;
 pub mod memory;
 pub mod neighbours;

@@ -1,12 +1,20 @@
-//! The in-process transport: every port of a run in one process, on one thread.
+//! The in-process transport: every port of a run in one process.
 //!
 //! Messages go into per-reader queues exactly as a publish/subscribe transport delivers them:
 //! every tick to every agent, every estimate to each agent that lists its publisher as a
-//! neighbour, every report to the coordinator. Nothing blocks: on one thread a message that
-//! is not there when it is read can never arrive, so a missing message is an error at once
-//! (a protocol bug, or an agent that stopped), never a wait. The simulator drives this
-//! transport with the same loops as the processes ([`crate::drive`]).
+//! neighbour, every report to the coordinator. It has two modes:
+//!
+//! - [`Memory::new`]: one thread, nothing blocks. On one thread a message that is not there
+//!   when it is read can never arrive, so a missing message is an error at once (a protocol
+//!   bug, or an agent that stopped), never a wait. The simulator drives this mode with the
+//!   same loops as the processes ([`crate::drive`]), stage by stage.
+//! - [`Memory::threaded`]: the coordinator and every agent on threads of their own, as the
+//!   processes of a run. Each reader (every agent, and the coordinator) has its own wake-up
+//!   (a [`Condvar`] on the run's lock), notified when something is queued for it; a wait
+//!   blocks until what it needs is in or its deadline, measured on the given [`Clock`],
+//!   passes. The per-tick protocol, pacing and deadlines then run in one process.
 
+use crate::clock::{real_deadline, Clock};
 use crate::neighbours::{Missing, NeighbourBuffer, Offered};
 use crate::transport::{
     deadline_missed, worst_norm, AgentPort, Command, ConfigError, CoordinatorPort, LinkOptions,
@@ -15,9 +23,8 @@ use crate::transport::{
 use dptco_engine::clock::Tick;
 use dptco_wire::message::{Done, DoneKind, TickKind, WireTick};
 use dptco_wire::tag::Tag;
-use std::cell::RefCell;
 use std::collections::VecDeque;
-use std::rc::Rc;
+use std::sync::{Arc, Condvar, Mutex, MutexGuard, PoisonError};
 use std::time::Instant;
 use thiserror::Error;
 
@@ -41,9 +48,15 @@ pub enum MemoryError {
         /// Agents in the run.
         n: usize,
     },
-    /// An agent waited for a tick that had not been sent.
+    /// An agent waited for a tick that had not been sent (one thread).
     #[error("agent {agent}: no tick was sent")]
     NoTick {
+        /// Agent index.
+        agent: usize,
+    },
+    /// An agent's wait for the next tick reached its deadline (threads).
+    #[error("agent {agent}: no tick came before the deadline")]
+    TickDeadline {
         /// Agent index.
         agent: usize,
     },
@@ -98,41 +111,149 @@ impl Board {
             queue.push_back(tick);
         }
     }
+
+    /// The tick of an abort waiting in agent `agent`'s queue, if there is one.
+    fn abort_for(&self, agent: usize) -> Option<u64> {
+        self.ticks[agent]
+            .iter()
+            .find(|t| t.kind() == Some(TickKind::Abort))
+            .map(|t| t.k)
+    }
+}
+
+/// One created run: its board, one wake-up per reader, and (threads) the clock of its
+/// deadlines.
+struct Run {
+    board: Mutex<Board>,
+    /// Agent `i` waits on `wakes[i]`, the coordinator on the last one.
+    wakes: Vec<Condvar>,
+    /// Set in the threaded mode: waits block, with deadlines on this clock.
+    clock: Option<Arc<dyn Clock>>,
+}
+
+impl std::fmt::Debug for Run {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Run")
+            .field("board", &self.board)
+            .field("threaded", &self.clock.is_some())
+            .finish()
+    }
+}
+
+impl Run {
+    fn lock(&self) -> MutexGuard<'_, Board> {
+        // A thread that panicked holding the lock left the queues consistent (every change
+        // is one push or pop): carry on.
+        self.board.lock().unwrap_or_else(PoisonError::into_inner)
+    }
+
+    /// The coordinator's wake-up.
+    fn coordinator(&self) -> usize {
+        self.wakes.len() - 1
+    }
+
+    /// Changes the board with `f`, then wakes the readers `f` names.
+    fn change<T>(&self, f: impl FnOnce(&mut Board) -> (T, Wake)) -> T {
+        let (value, wake) = f(&mut self.lock());
+        match wake {
+            Wake::Nobody => {}
+            Wake::Coordinator => self.wakes[self.coordinator()].notify_all(),
+            Wake::Agents(list) => list.into_iter().for_each(|i| self.wakes[i].notify_all()),
+            Wake::AllAgents => self.wakes[..self.coordinator()]
+                .iter()
+                .for_each(Condvar::notify_all),
+        }
+        value
+    }
+
+    /// Runs `ready` on the board until it gives a value. One thread: once. Threads: again
+    /// each time reader `who` is woken, until `deadline` on the run's clock (then `None`).
+    fn wait_for<T>(
+        &self,
+        who: usize,
+        deadline: Instant,
+        mut ready: impl FnMut(&mut Board) -> Option<T>,
+    ) -> Option<T> {
+        let mut board = self.lock();
+        let Some(clock) = &self.clock else {
+            return ready(&mut board);
+        };
+        let until = real_deadline(clock.as_ref(), deadline);
+        loop {
+            if let Some(value) = ready(&mut board) {
+                return Some(value);
+            }
+            let left = until.saturating_duration_since(Instant::now());
+            if left.is_zero() {
+                return None;
+            }
+            board = self.wakes[who]
+                .wait_timeout(board, left)
+                .unwrap_or_else(PoisonError::into_inner)
+                .0;
+        }
+    }
+}
+
+/// Whom a change of the board concerns.
+enum Wake {
+    Nobody,
+    Coordinator,
+    Agents(Vec<usize>),
+    AllAgents,
 }
 
 /// The in-process transport: [`Transport::create_coordinator`] makes a fresh run, then
 /// [`Transport::open_agent`] opens each agent's end of it.
-#[derive(Debug, Clone, Default)]
+#[derive(Clone, Default)]
 pub struct Memory {
-    board: Rc<RefCell<Option<Board>>>,
+    run: Arc<Mutex<Option<Arc<Run>>>>,
+    clock: Option<Arc<dyn Clock>>,
+}
+
+impl std::fmt::Debug for Memory {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Memory")
+            .field("threaded", &self.clock.is_some())
+            .finish()
+    }
 }
 
 impl Memory {
-    /// A transport with no run yet.
+    /// A transport for one thread (nothing blocks), with no run yet.
     pub fn new() -> Self {
         Self::default()
+    }
+
+    /// A transport whose ports run on threads of their own (waits block until what they need
+    /// is in or their deadline on `clock` passes), with no run yet.
+    pub fn threaded(clock: Arc<dyn Clock>) -> Self {
+        Memory {
+            run: Arc::default(),
+            clock: Some(clock),
+        }
+    }
+
+    fn current(&self) -> Option<Arc<Run>> {
+        self.run
+            .lock()
+            .unwrap_or_else(PoisonError::into_inner)
+            .clone()
     }
 }
 
 /// The coordinator's end of an in-process run.
 #[derive(Debug)]
 pub struct MemoryCoordinator {
-    board: Rc<RefCell<Option<Board>>>,
+    run: Arc<Run>,
 }
 
 /// One agent's end of an in-process run.
 #[derive(Debug)]
 pub struct MemoryAgent {
-    board: Rc<RefCell<Option<Board>>>,
+    run: Arc<Run>,
     agent: usize,
     buffers: Vec<NeighbourBuffer>,
-}
-
-fn with_board<T>(board: &Rc<RefCell<Option<Board>>>, f: impl FnOnce(&mut Board) -> T) -> T {
-    let mut guard = board.borrow_mut();
-    f(guard
-        .as_mut()
-        .expect("a port exists only for a created run"))
 }
 
 impl Transport for Memory {
@@ -147,7 +268,7 @@ impl Transport for Memory {
     ) -> Result<MemoryCoordinator, MemoryError> {
         cfg.validate()?;
         let n = cfg.n_agents;
-        *self.board.borrow_mut() = Some(Board {
+        let board = Board {
             cfg: cfg.clone(),
             key_exchange: options.key_exchange,
             ticks: vec![VecDeque::new(); n],
@@ -159,10 +280,14 @@ impl Transport for Memory {
                 .collect(),
             keys: vec![None; n],
             last_k: 0,
+        };
+        let run = Arc::new(Run {
+            board: Mutex::new(board),
+            wakes: (0..=n).map(|_| Condvar::new()).collect(),
+            clock: self.clock.clone(),
         });
-        Ok(MemoryCoordinator {
-            board: self.board.clone(),
-        })
+        *self.run.lock().unwrap_or_else(PoisonError::into_inner) = Some(run.clone());
+        Ok(MemoryCoordinator { run })
     }
 
     fn open_agent(
@@ -172,9 +297,8 @@ impl Transport for Memory {
         _deadline: Instant,
         _options: &LinkOptions,
     ) -> Result<MemoryAgent, MemoryError> {
-        let guard = self.board.borrow();
-        let board = guard.as_ref().ok_or(MemoryError::NoRun)?;
-        if board.cfg != *cfg {
+        let run = self.current().ok_or(MemoryError::NoRun)?;
+        if run.lock().cfg != *cfg {
             return Err(MemoryError::InvalidArgument(
                 "the agent's run configuration differs from the coordinator's".into(),
             ));
@@ -189,9 +313,8 @@ impl Transport for Memory {
             .iter()
             .map(|&j| NeighbourBuffer::new(j, AHEAD))
             .collect();
-        drop(guard);
         Ok(MemoryAgent {
-            board: self.board.clone(),
+            run,
             agent,
             buffers,
         })
@@ -199,20 +322,27 @@ impl Transport for Memory {
 }
 
 impl MemoryCoordinator {
-    /// Takes every pending report and checks that each agent sent one `kind` tagged `tag`;
-    /// returns the largest error norm among them.
-    fn collect(&mut self, kind: DoneKind, tag: Tag) -> Result<f64, RoundError<MemoryError>> {
-        with_board(&self.board, |b| {
-            let mut got = vec![false; b.cfg.n_agents];
-            let mut worst = 0.0;
-            let mut waiting = vec![false; b.cfg.n_agents];
+    /// Takes the reports as they come and checks that each agent sent one `kind` tagged `tag`
+    /// by `deadline`; returns the largest error norm among them. A failure report ends the
+    /// wait at once.
+    fn collect(
+        &mut self,
+        kind: DoneKind,
+        tag: Tag,
+        deadline: Instant,
+    ) -> Result<f64, RoundError<MemoryError>> {
+        let n = self.run.coordinator();
+        let mut got = vec![false; n];
+        let mut waiting = vec![false; n];
+        let mut worst = 0.0;
+        let end = self.run.wait_for(self.run.coordinator(), deadline, |b| {
             while let Some(done) = b.done.pop_front() {
                 let agent = done.agent as usize;
                 if done.status != Done::STATUS_OK {
-                    return Err(RoundError::Reported {
+                    return Some(Err(RoundError::Reported {
                         agent,
                         status: done.status,
-                    });
+                    }));
                 }
                 if done.kind() == Some(kind) && done.tag() == tag {
                     got[agent] = true;
@@ -222,48 +352,57 @@ impl MemoryCoordinator {
                     waiting[agent] = true;
                 }
             }
-            if got.iter().all(|&g| g) {
-                Ok(worst)
-            } else {
-                Err(deadline_missed(
-                    (0..got.len()).filter(|&i| !got[i]),
-                    &waiting,
-                ))
-            }
-        })
+            got.iter().all(|&g| g).then_some(Ok(()))
+        });
+        match end {
+            Some(Ok(())) => Ok(worst),
+            Some(Err(e)) => Err(e),
+            None => Err(deadline_missed((0..n).filter(|&i| !got[i]), &waiting)),
+        }
     }
 }
 
 impl CoordinatorPort for MemoryCoordinator {
     type Error = MemoryError;
 
-    fn wait_all_ready(&mut self, _deadline: Instant) -> Result<(), RoundError<MemoryError>> {
-        self.collect(DoneKind::Ready, Tag::START).map(|_| ())
+    fn wait_all_ready(&mut self, deadline: Instant) -> Result<(), RoundError<MemoryError>> {
+        self.collect(DoneKind::Ready, Tag::START, deadline)
+            .map(|_| ())
     }
 
     fn broadcast(&mut self, tick: &Tick, stage: u32) -> Result<(), MemoryError> {
-        with_board(&self.board, |b| b.broadcast(WireTick::round(tick, stage)));
-        Ok(())
-    }
-
-    fn broadcast_tick(&mut self, tick: &Tick, last_stage: u32) -> Result<(), MemoryError> {
-        with_board(&self.board, |b| {
-            b.broadcast(WireTick::whole_tick(tick, last_stage))
+        self.run.change(|b| {
+            b.broadcast(WireTick::round(tick, stage));
+            ((), Wake::AllAgents)
         });
         Ok(())
     }
 
-    fn wait_round(&mut self, tag: Tag, _deadline: Instant) -> Result<f64, RoundError<MemoryError>> {
-        self.collect(DoneKind::Round, tag)
+    fn broadcast_tick(&mut self, tick: &Tick, last_stage: u32) -> Result<(), MemoryError> {
+        self.run.change(|b| {
+            b.broadcast(WireTick::whole_tick(tick, last_stage));
+            ((), Wake::AllAgents)
+        });
+        Ok(())
+    }
+
+    fn wait_round(&mut self, tag: Tag, deadline: Instant) -> Result<f64, RoundError<MemoryError>> {
+        self.collect(DoneKind::Round, tag, deadline)
     }
 
     fn stop(&mut self) -> Result<(), MemoryError> {
-        with_board(&self.board, |b| b.broadcast(WireTick::stop(b.last_k)));
+        self.run.change(|b| {
+            b.broadcast(WireTick::stop(b.last_k));
+            ((), Wake::AllAgents)
+        });
         Ok(())
     }
 
     fn abort(&mut self) -> Result<(), MemoryError> {
-        with_board(&self.board, |b| b.broadcast(WireTick::abort(b.last_k)));
+        self.run.change(|b| {
+            b.broadcast(WireTick::abort(b.last_k));
+            ((), Wake::AllAgents)
+        });
         Ok(())
     }
 }
@@ -272,58 +411,62 @@ impl AgentPort for MemoryAgent {
     type Error = MemoryError;
 
     fn publish_key(&mut self, key: &[u8; KEY_LEN]) -> Result<(), MemoryError> {
-        with_board(&self.board, |b| {
-            if !b.key_exchange {
-                return Err(MemoryError::InvalidArgument(format!(
-                    "agent {}: the run has no key exchange",
-                    self.agent
-                )));
-            }
-            b.keys[self.agent] = Some(*key);
-            Ok(())
-        })
+        let b = &mut self.run.lock();
+        if !b.key_exchange {
+            return Err(MemoryError::InvalidArgument(format!(
+                "agent {}: the run has no key exchange",
+                self.agent
+            )));
+        }
+        b.keys[self.agent] = Some(*key);
+        Ok(())
     }
 
+    /// Does not block: every key was sent before the agents announced themselves ready.
     fn read_neighbour_keys(&mut self) -> Result<Vec<[u8; KEY_LEN]>, MemoryError> {
-        with_board(&self.board, |b| {
-            b.cfg.neighbours[self.agent]
-                .iter()
-                .map(|&j| b.keys[j].ok_or(Missing::Key { neighbour: j }.into()))
-                .collect()
-        })
+        let b = self.run.lock();
+        b.cfg.neighbours[self.agent]
+            .iter()
+            .map(|&j| b.keys[j].ok_or(Missing::Key { neighbour: j }.into()))
+            .collect()
     }
 
     fn publish_estimate(&mut self, tag: Tag, varpi: &[f64]) -> Result<(), MemoryError> {
         let me = self.agent;
-        with_board(&self.board, |b| {
+        self.run.change(|b| {
             if varpi.len() != b.cfg.dim {
-                return Err(MemoryError::InvalidArgument(format!(
+                let e = MemoryError::InvalidArgument(format!(
                     "agent {me} published {} values, the run dimension is {}",
                     varpi.len(),
                     b.cfg.dim
-                )));
+                ));
+                return (Err(e), Wake::Nobody);
             }
+            let mut readers = Vec::new();
             for (reader, list) in b.cfg.neighbours.iter().enumerate() {
                 if let Some(pos) = list.iter().position(|&j| j == me) {
                     b.estimates[reader][pos].push_back((tag, varpi.to_vec()));
+                    readers.push(reader);
                 }
             }
-            Ok(())
+            (Ok(()), Wake::Agents(readers))
         })
     }
 
     fn announce_ready(&mut self) -> Result<(), MemoryError> {
-        let me = self.agent;
-        with_board(&self.board, |b| {
-            b.send_done(me, DoneKind::Ready, Tag::START, Done::STATUS_OK, 0.0)
-        });
+        self.send_done(DoneKind::Ready, Tag::START, Done::STATUS_OK, 0.0);
         Ok(())
     }
 
-    fn wait_tick(&mut self, _deadline: Instant) -> Result<Command, MemoryError> {
+    fn wait_tick(&mut self, deadline: Instant) -> Result<Command, MemoryError> {
         let me = self.agent;
-        let tick = with_board(&self.board, |b| b.ticks[me].pop_front())
-            .ok_or(MemoryError::NoTick { agent: me })?;
+        let tick = self
+            .run
+            .wait_for(me, deadline, |b| b.ticks[me].pop_front())
+            .ok_or(match self.run.clock {
+                None => MemoryError::NoTick { agent: me },
+                Some(_) => MemoryError::TickDeadline { agent: me },
+            })?;
         match tick.kind() {
             Some(TickKind::Run) => Ok(Command::Round {
                 tick: tick.tick(),
@@ -336,77 +479,103 @@ impl AgentPort for MemoryAgent {
     }
 
     fn read_neighbours(&mut self, tag: Tag, out: &mut [Vec<f64>]) -> Result<(), MemoryError> {
-        match self.take_neighbours(tag, out)? {
+        self.check_outputs(out)?;
+        let taken = take_neighbours(
+            &mut self.run.lock(),
+            self.agent,
+            &mut self.buffers,
+            tag,
+            out,
+        );
+        match taken {
             None => Ok(()),
             Some(pos) => Err(self.buffers[pos].missing(tag).into()),
         }
     }
 
-    /// Does not block: on one thread an estimate that is not there cannot arrive, so a
-    /// missing one returns `false` at once, whatever the deadline.
+    /// One thread: does not block (an estimate that is not there cannot arrive), so a missing
+    /// one returns `false` at once, whatever the deadline. Threads: waits for the estimates
+    /// until `deadline`. Either way an abort sent by the coordinator ends the wait with
+    /// [`MemoryError::Aborted`].
     fn wait_neighbours(
         &mut self,
         tag: Tag,
         out: &mut [Vec<f64>],
-        _deadline: Instant,
+        deadline: Instant,
     ) -> Result<bool, MemoryError> {
-        Ok(self.take_neighbours(tag, out)?.is_none())
+        self.check_outputs(out)?;
+        let (me, buffers) = (self.agent, &mut self.buffers);
+        let end = self.run.wait_for(me, deadline, |b| {
+            if let Some(k) = b.abort_for(me) {
+                return Some(Err(MemoryError::Aborted { k }));
+            }
+            take_neighbours(b, me, buffers, tag, out)
+                .is_none()
+                .then_some(Ok(()))
+        });
+        end.map_or(Ok(false), |r| r.map(|()| true))
     }
 
     fn report_waiting(&mut self, tag: Tag) -> Result<(), MemoryError> {
-        let me = self.agent;
-        with_board(&self.board, |b| {
-            b.send_done(me, DoneKind::Waiting, tag, Done::STATUS_OK, 0.0)
-        });
+        self.send_done(DoneKind::Waiting, tag, Done::STATUS_OK, 0.0);
         Ok(())
     }
 
     fn report_done(&mut self, tag: Tag, status: u32, error_norm: f64) -> Result<(), MemoryError> {
-        let me = self.agent;
-        with_board(&self.board, |b| {
-            b.send_done(me, DoneKind::Round, tag, status, error_norm)
-        });
+        self.send_done(DoneKind::Round, tag, status, error_norm);
         Ok(())
     }
 }
 
 impl MemoryAgent {
-    /// Fills `out` with every neighbour's estimate tagged `tag` that is there; returns the
-    /// position of the first neighbour without one.
-    fn take_neighbours(
-        &mut self,
-        tag: Tag,
-        out: &mut [Vec<f64>],
-    ) -> Result<Option<usize>, MemoryError> {
-        if out.len() != self.buffers.len() {
-            return Err(MemoryError::InvalidArgument(format!(
-                "agent {} has {} neighbours but {} output vectors were given",
-                self.agent,
-                self.buffers.len(),
-                out.len()
-            )));
-        }
+    fn send_done(&self, kind: DoneKind, tag: Tag, status: u32, error_norm: f64) {
         let me = self.agent;
-        with_board(&self.board, |b| {
-            for (pos, (buffer, slot)) in self.buffers.iter_mut().zip(out).enumerate() {
-                if buffer.take_kept(tag, slot) {
-                    continue;
-                }
-                let queue = &mut b.estimates[me][pos];
-                let mut found = false;
-                while let Some((got, values)) = queue.pop_front() {
-                    if buffer.offer(got, &values, tag, slot) == Offered::Matched {
-                        found = true;
-                        break;
-                    }
-                }
-                if !found {
-                    return Ok(Some(pos));
-                }
-            }
-            Ok(None)
-        })
+        self.run.change(|b| {
+            b.send_done(me, kind, tag, status, error_norm);
+            ((), Wake::Coordinator)
+        });
     }
+
+    /// Checks that `out` has one vector per neighbour.
+    fn check_outputs(&self, out: &[Vec<f64>]) -> Result<(), MemoryError> {
+        if out.len() == self.buffers.len() {
+            return Ok(());
+        }
+        Err(MemoryError::InvalidArgument(format!(
+            "agent {} has {} neighbours but {} output vectors were given",
+            self.agent,
+            self.buffers.len(),
+            out.len()
+        )))
+    }
+}
+
+/// Fills `out` with every estimate tagged `tag` that reader `me`'s neighbours have sent;
+/// returns the position of the first neighbour without one.
+fn take_neighbours(
+    b: &mut Board,
+    me: usize,
+    buffers: &mut [NeighbourBuffer],
+    tag: Tag,
+    out: &mut [Vec<f64>],
+) -> Option<usize> {
+    for (pos, (buffer, slot)) in buffers.iter_mut().zip(out).enumerate() {
+        if buffer.take_kept(tag, slot) {
+            continue;
+        }
+        let queue = &mut b.estimates[me][pos];
+        let mut found = false;
+        while let Some((got, values)) = queue.pop_front() {
+            if buffer.offer(got, &values, tag, slot) == Offered::Matched {
+                found = true;
+                break;
+            }
+        }
+        if !found {
+            return Some(pos);
+        }
+    }
+    None
 }
 
 #[cfg(test)]
@@ -444,6 +613,98 @@ mod tests {
         }
         c.wait_all_ready(Instant::now()).unwrap();
         (c, agents)
+    }
+
+    /// [`ready_all`] over the threaded mode, on the operating system's clock.
+    fn ready_threaded(cfg: &RunConfig) -> (MemoryCoordinator, Vec<MemoryAgent>) {
+        let t = Memory::threaded(Arc::new(crate::clock::SystemClock));
+        let options = LinkOptions::default();
+        let mut c = t.create_coordinator(cfg, &options).unwrap();
+        let mut agents: Vec<MemoryAgent> = (0..cfg.n_agents)
+            .map(|i| t.open_agent(cfg, i, Instant::now(), &options).unwrap())
+            .collect();
+        for (i, a) in agents.iter_mut().enumerate() {
+            a.publish_estimate(Tag::START, &[i as f64]).unwrap();
+            a.announce_ready().unwrap();
+        }
+        c.wait_all_ready(Instant::now()).unwrap();
+        (c, agents)
+    }
+
+    /// Far enough away that only a message ends the wait.
+    fn far() -> Instant {
+        Instant::now() + std::time::Duration::from_secs(600)
+    }
+
+    #[test]
+    fn threaded_waits_end_when_what_they_wait_for_comes() {
+        let cfg = ring3();
+        let (mut c, mut agents) = ready_threaded(&cfg);
+        let tick = Tick::default();
+        std::thread::scope(|s| {
+            let mut a2 = agents.pop().unwrap();
+            let mut a1 = agents.pop().unwrap();
+            let waiter = s.spawn(move || {
+                // Agent 1 waits for the tick, then for agent 2's stage-1 estimate.
+                let command = a1.wait_tick(far()).unwrap();
+                let mut out = vec![vec![]; 2];
+                assert!(a1.wait_neighbours(Tag::new(0, 1), &mut out, far()).unwrap());
+                a1.report_done(Tag::new(0, 1), Done::STATUS_OK, 0.5)
+                    .unwrap();
+                (command, out)
+            });
+            c.broadcast_tick(&tick, 1).unwrap();
+            a2.publish_estimate(Tag::new(0, 1), &[12.0]).unwrap();
+            agents[0].publish_estimate(Tag::new(0, 1), &[10.0]).unwrap();
+            agents[0]
+                .report_done(Tag::new(0, 1), Done::STATUS_OK, 0.25)
+                .unwrap();
+            a2.report_done(Tag::new(0, 1), Done::STATUS_OK, 0.0)
+                .unwrap();
+            assert_eq!(c.wait_round(Tag::new(0, 1), far()).unwrap(), 0.5);
+            let (command, out) = waiter.join().unwrap();
+            assert_eq!(command, Command::Tick { tick });
+            // Agent 1 reads agents 2 and 0, in that order.
+            assert_eq!(out, vec![vec![12.0], vec![10.0]]);
+        });
+    }
+
+    #[test]
+    fn a_threaded_wait_for_neighbours_ends_with_the_abort() {
+        let cfg = ring3();
+        let (mut c, mut agents) = ready_threaded(&cfg);
+        let mut a0 = agents.remove(0);
+        std::thread::scope(|s| {
+            let waiter = s.spawn(move || {
+                let mut out = vec![vec![]; 2];
+                a0.wait_neighbours(Tag::new(0, 1), &mut out, far())
+            });
+            c.abort().unwrap();
+            assert_eq!(waiter.join().unwrap(), Err(MemoryError::Aborted { k: 0 }));
+        });
+    }
+
+    #[test]
+    fn threaded_deadlines_name_who_is_missing() {
+        let cfg = ring3();
+        let (mut c, mut agents) = ready_threaded(&cfg);
+        let soon = || Instant::now() + std::time::Duration::from_millis(20);
+        agents[1].report_waiting(Tag::new(2, 0)).unwrap();
+        let err = c.wait_round(Tag::new(2, 3), soon()).unwrap_err();
+        assert!(
+            matches!(&err, RoundError::Timeout { agents, waiting }
+                if agents == &vec![0, 2] && waiting == &vec![1]),
+            "{err:?}"
+        );
+        assert_eq!(
+            agents[0].wait_tick(soon()),
+            Err(MemoryError::TickDeadline { agent: 0 })
+        );
+        let mut out = vec![vec![]; 2];
+        assert_eq!(
+            agents[2].wait_neighbours(Tag::new(0, 1), &mut out, soon()),
+            Ok(false)
+        );
     }
 
     #[test]
