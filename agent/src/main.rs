@@ -19,7 +19,8 @@ use dptco_formats::output::TrajectoryWriter;
 use dptco_formats::scenario::Scenario;
 use dptco_iox::Iceoryx2;
 use dptco_privacy::masks::KeyPair;
-use dptco_protocol::drive::{AgentDriver, Masking, SinkError};
+use dptco_protocol::drive::{AgentDriver, SinkError};
+use dptco_protocol::masking::Masking;
 use dptco_protocol::transport::{LinkOptions, RunConfig, Transport};
 use dptco_wire::pace::Pace;
 use dptco_zenoh::{Zenoh, ZenohLink};
@@ -139,50 +140,30 @@ fn run_over<T: Transport>(transport: &T, cli: &Cli, setup: Setup) -> Result<()> 
         key_exchange: masked,
     };
     let connect = Duration::from_millis(spec.runtime.connect_timeout_ms);
-    // The next tick may wait for every other agent's stage: allow the stage deadline twice.
-    let mut tick_wait = Duration::from_millis(spec.runtime.stage_timeout_ms) * 2;
-    // Paced, the clock sleeps until a tick is due: at most the longest tick spacing.
-    if let Some(speed) = cli.pace.speed() {
-        let schedule = scenario.schedule();
-        let longest = if schedule.is_adaptive() {
-            // Its ticks are not known beforehand: at most the whole run.
-            schedule.t_end - spec.t0
-        } else {
-            schedule
-                .ticks
-                .iter()
-                .map(|x| x.t_next - x.t)
-                .fold(0.0, f64::max)
-        };
-        tick_wait += Duration::from_secs_f64((longest / speed).min(1e6));
-    }
-    let stages = spec.schedule.scheme.stages() as u32;
-
     // Masked mode: the key pair comes from the operating system's random source, here at the
     // edge; the driver publishes the public key before this agent is ready.
     let masking = if masked {
-        Some(Masking {
-            keys: KeyPair::generate()?,
-            neighbour_ids: cfg.neighbours[engine.index()]
-                .iter()
-                .map(|&j| scenario.topology.id_of(j).unwrap_or(u32::MAX))
-                .collect(),
-            scale: spec.privacy.mask_scale,
-        })
+        Some(Masking::for_agent(
+            &scenario,
+            engine.index(),
+            KeyPair::generate()?,
+        ))
     } else {
         None
     };
+    let index = engine.index();
+    let id = engine.id();
+    let neighbours = engine.neighbours().len();
+    let mut driver = AgentDriver::for_scenario(engine, &scenario, cli.pace, masking);
     let port = transport
-        .open_agent(&cfg, engine.index(), Instant::now() + connect, &options)
+        .open_agent(&cfg, index, Instant::now() + connect, &options)
         .context("cannot join the run")?;
     let mut port = delay::Delayed {
         port,
         delay: Duration::from_micros(cli.test_stage_delay_us),
     };
-    let id = engine.id();
-    tracing::info!(agent = id, neighbours = engine.neighbours().len(), run = %cli.run, masked, transport = ?cli.transport.transport, "connected");
+    tracing::info!(agent = id, neighbours, run = %cli.run, masked, transport = ?cli.transport.transport, "connected");
 
-    let mut driver = AgentDriver::new(engine, spec.dimension, stages, tick_wait, masking);
     let outcome = driver.run(&mut port, &mut |row| {
         writer.write(row).map_err(|e| Box::new(e) as SinkError)
     });

@@ -5,6 +5,7 @@
 //!   [`transport::CoordinatorPort`], [`transport::AgentPort`]) and the run's shape
 //!   ([`transport::RunConfig`]);
 //! - [`drive`]: the coordinator's loop and the agent's loop, generic over the transport;
+//! - [`masking`]: the masked privacy mode's material of one agent;
 //! - [`clock`]: where the loops' time comes from ([`clock::Clock`]: the system's, or a virtual
 //!   one for tests);
 //! - [`memory`]: the in-process transport, on one thread or on threads;
@@ -14,6 +15,7 @@
 
 pub mod clock;
 pub mod drive;
+pub mod masking;
 pub mod memory;
 pub mod neighbours;
 pub mod simulate;

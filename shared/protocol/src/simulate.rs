@@ -8,14 +8,17 @@
 //! from outside ([`dptco_privacy::masks::KeyPair::generate`] draws fresh ones), and given keys
 //! make the masks reproducible.
 
-use crate::drive::{self, AgentDriver, AgentError, ClockPlan, Masking, SinkError, Step};
-use crate::memory::{Memory, MemoryAgent, MemoryError};
+use crate::drive::{self, AgentDriver, AgentError, ClockPlan, SinkError, Step};
+use crate::masking::Masking;
+use crate::memory::{Memory, MemoryAgent, MemoryCoordinator, MemoryError};
 use crate::transport::{LinkOptions, RunConfig, Transport};
 use dptco_engine::clock::{Schedule, Spacing};
 use dptco_engine::engine::{AgentEngine, EngineError, Row};
 use dptco_formats::scenario::{PrivateSpec, Scenario, ScenarioError};
 use dptco_privacy::masks::KeyPair;
 use dptco_wire::failure::Failure;
+use dptco_wire::pace::TickTiming;
+use dptco_wire::tag::Tag;
 use std::time::{Duration, Instant};
 use thiserror::Error;
 
@@ -41,6 +44,10 @@ pub struct Simulation {
     pub wall_seconds: f64,
     /// Set when an agent stopped the run; `rows` then end at the last finite state.
     pub failure: Option<Failure>,
+    /// The drive loop's tick log: when each completed tick (every attempt, with
+    /// error-controlled ticks) was released and completed, in wall seconds since the
+    /// start-up (no pace: no due time, no lateness).
+    pub timings: Vec<TickTiming>,
 }
 
 /// Why a simulation could not run.
@@ -138,71 +145,162 @@ pub fn run_on(
     run_scheduled(&fixed, privates, &fixed_schedule, None, on_row, |_| {}).map(|(sim, _)| sim)
 }
 
+/// Every agent of an in-process run: its driver and its end of the in-process transport, by
+/// index.
+struct Agents {
+    drivers: Vec<AgentDriver>,
+    ports: Vec<MemoryAgent>,
+}
+
+/// Every agent's rows as they are made, also shown to the caller's `on_row`.
+struct Rows<F> {
+    on_row: F,
+    rows: Vec<Vec<Row>>,
+}
+
+impl<F: FnMut(usize, &Row)> Rows<F> {
+    fn give(&mut self, i: usize, row: &Row) -> Result<(), SinkError> {
+        (self.on_row)(i, row);
+        self.rows[i].push(row.clone());
+        Ok(())
+    }
+}
+
+impl Agents {
+    /// The drivers of `engines` (index order), masked with `keys` (one pair per agent, index
+    /// order; empty in the plain mode).
+    fn drivers(
+        scenario: &Scenario,
+        engines: Vec<AgentEngine>,
+        keys: Vec<KeyPair>,
+    ) -> Vec<AgentDriver> {
+        let stages = scenario.spec.schedule.scheme.stages() as u32;
+        let mut keys = keys.into_iter();
+        engines
+            .into_iter()
+            .map(|engine| {
+                let masking = keys
+                    .next()
+                    .map(|keys| Masking::for_agent(scenario, engine.index(), keys));
+                let dim = scenario.spec.dimension;
+                AgentDriver::new(engine, dim, stages, Duration::ZERO, masking)
+            })
+            .collect()
+    }
+
+    /// The in-process run of `scenario`: the coordinator's end, and every agent's driver (of
+    /// `engines`, masked with `keys` in the masked mode) with its end.
+    fn open(
+        scenario: &Scenario,
+        engines: Vec<AgentEngine>,
+        keys: Option<Vec<KeyPair>>,
+    ) -> Result<(MemoryCoordinator, Agents), SimulateError> {
+        let n = engines.len();
+        let masked = scenario.spec.privacy.is_masked();
+        let keys = key_pairs(masked, keys, n)?;
+        let cfg = RunConfig::from_topology(RUN_ID, &scenario.topology, scenario.spec.dimension);
+        let transport = Memory::new();
+        let options = LinkOptions {
+            key_exchange: masked,
+        };
+        let transport_error = |e: MemoryError| SimulateError::Transport(e.to_string());
+        let clock = transport
+            .create_coordinator(&cfg, &options)
+            .map_err(transport_error)?;
+        let ports = (0..n)
+            .map(|i| transport.open_agent(&cfg, i, Instant::now(), &options))
+            .collect::<Result<_, _>>()
+            .map_err(transport_error)?;
+        let drivers = Agents::drivers(scenario, engines, keys);
+        Ok((clock, Agents { drivers, ports }))
+    }
+
+    /// Every driver's start-up, in index order.
+    fn start<F: FnMut(usize, &Row)>(&mut self, rows: &mut Rows<F>) -> Result<(), SimulateError> {
+        for (i, (driver, port)) in self.drivers.iter_mut().zip(&mut self.ports).enumerate() {
+            let agent = driver.engine().id();
+            driver
+                .start(port, &mut |row| rows.give(i, row))
+                .map_err(|source| SimulateError::Agent { agent, source })?;
+        }
+        Ok(())
+    }
+
+    /// Every agent carries out round `tag`, in index order; the first that fails gives its
+    /// own account of the failure and the others are not stepped.
+    fn step<F: FnMut(usize, &Row)>(&mut self, tag: Tag, rows: &mut Rows<F>) -> Option<Failure> {
+        for (i, (driver, port)) in self.drivers.iter_mut().zip(&mut self.ports).enumerate() {
+            if let Err(e) = driver.step(port, &mut |row| rows.give(i, row)) {
+                return Some(Failure {
+                    agent: driver.engine().id(),
+                    tick: tag.k,
+                    stage: tag.stage,
+                    message: match e {
+                        AgentError::Engine { source, .. } => source.to_string(),
+                        other => other.to_string(),
+                    },
+                });
+            }
+        }
+        None
+    }
+
+    /// Every agent takes the stop, as an agent process does (a masked run of no tick gives its
+    /// initial row there).
+    fn stop<F: FnMut(usize, &Row)>(&mut self, rows: &mut Rows<F>) -> Result<(), SimulateError> {
+        for (i, (driver, port)) in self.drivers.iter_mut().zip(&mut self.ports).enumerate() {
+            let agent = driver.engine().id();
+            match driver.step(port, &mut |row| rows.give(i, row)) {
+                Ok(Step::Stopped { .. }) => {}
+                Ok(Step::Round(tag)) => {
+                    return Err(SimulateError::Transport(format!(
+                        "agent {agent} got round {tag} after the stop"
+                    )))
+                }
+                Err(source) => return Err(SimulateError::Agent { agent, source }),
+            }
+        }
+        Ok(())
+    }
+
+    fn engines(&self) -> Vec<&AgentEngine> {
+        self.drivers.iter().map(AgentDriver::engine).collect()
+    }
+}
+
+/// The key pairs of the masked mode (none in the plain mode), checked: one per agent.
+fn key_pairs(
+    masked: bool,
+    keys: Option<Vec<KeyPair>>,
+    n: usize,
+) -> Result<Vec<KeyPair>, SimulateError> {
+    match (masked, keys) {
+        (false, _) => Ok(Vec::new()),
+        (true, Some(keys)) if keys.len() == n => Ok(keys),
+        (true, keys) => Err(SimulateError::Keys {
+            expected: n,
+            got: keys.map_or(0, |k| k.len()),
+        }),
+    }
+}
+
 fn run_scheduled(
     scenario: &Scenario,
     privates: &[PrivateSpec],
     schedule: &Schedule,
     keys: Option<Vec<KeyPair>>,
-    mut on_row: impl FnMut(usize, &Row),
+    on_row: impl FnMut(usize, &Row),
     mut after_tick: impl FnMut(&[&AgentEngine]),
 ) -> Result<(Simulation, Vec<AgentEngine>), SimulateError> {
     let engines = build_engines(scenario, privates)?;
-    let topo = &scenario.topology;
     let n = engines.len();
-    let masked = scenario.spec.privacy.is_masked();
-    let cfg = RunConfig::from_topology(RUN_ID, topo, scenario.spec.dimension);
-    let mut keys = match (masked, keys) {
-        (false, _) => Vec::new(),
-        (true, Some(keys)) if keys.len() == n => keys,
-        (true, keys) => {
-            return Err(SimulateError::Keys {
-                expected: n,
-                got: keys.map_or(0, |k| k.len()),
-            })
-        }
+    let (mut clock, mut agents) = Agents::open(scenario, engines, keys)?;
+    let mut rows = Rows {
+        on_row,
+        rows: vec![Vec::new(); n],
     };
-    keys.reverse();
+    agents.start(&mut rows)?;
     let stages = scenario.spec.schedule.scheme.stages() as u32;
-    let mut drivers: Vec<AgentDriver> = engines
-        .into_iter()
-        .map(|engine| {
-            let masking = keys.pop().map(|keys| Masking {
-                keys,
-                neighbour_ids: cfg.neighbours[engine.index()]
-                    .iter()
-                    .map(|&j| topo.id_of(j).unwrap_or(u32::MAX))
-                    .collect(),
-                scale: scenario.spec.privacy.mask_scale,
-            });
-            AgentDriver::new(engine, cfg.dim, stages, Duration::ZERO, masking)
-        })
-        .collect();
-
-    let transport = Memory::new();
-    let options = LinkOptions {
-        key_exchange: masked,
-    };
-    let transport_error = |e: MemoryError| SimulateError::Transport(e.to_string());
-    let mut clock = transport
-        .create_coordinator(&cfg, &options)
-        .map_err(transport_error)?;
-    let mut ports: Vec<MemoryAgent> = (0..n)
-        .map(|i| transport.open_agent(&cfg, i, Instant::now(), &options))
-        .collect::<Result<_, _>>()
-        .map_err(transport_error)?;
-    let mut rows: Vec<Vec<Row>> = vec![Vec::new(); n];
-    let mut sink = |i: usize, rows: &mut Vec<Vec<Row>>, row: &Row| -> Result<(), SinkError> {
-        on_row(i, row);
-        rows[i].push(row.clone());
-        Ok(())
-    };
-    for (i, (driver, port)) in drivers.iter_mut().zip(&mut ports).enumerate() {
-        let agent = driver.engine().id();
-        driver
-            .start(port, &mut |row| sink(i, &mut rows, row))
-            .map_err(|source| SimulateError::Agent { agent, source })?;
-    }
-
     let plan = ClockPlan {
         schedule,
         stages,
@@ -211,7 +309,7 @@ fn run_scheduled(
         // On one thread an agent cannot wait for a neighbour's stage, so the simulator drives
         // stage by stage; the per-tick protocol computes the same values in the same order.
         protocol: dptco_wire::protocol::Protocol::PerStage,
-        agent_ids: topo.agents(),
+        agent_ids: scenario.topology.agents(),
         pace: dptco_wire::pace::Pace::AsFast,
         on_late: dptco_wire::pace::LatePolicy::Report,
     };
@@ -225,57 +323,29 @@ fn run_scheduled(
             if agent_failure.is_some() {
                 return;
             }
-            for (i, (driver, port)) in drivers.iter_mut().zip(&mut ports).enumerate() {
-                if let Err(e) = driver.step(port, &mut |row| sink(i, &mut rows, row)) {
-                    agent_failure = Some(Failure {
-                        agent: driver.engine().id(),
-                        tick: tag.k,
-                        stage: tag.stage,
-                        message: match e {
-                            AgentError::Engine { source, .. } => source.to_string(),
-                            other => other.to_string(),
-                        },
-                    });
-                    return;
-                }
-            }
-            if tag.ends_tick(stages) {
-                let engines: Vec<&AgentEngine> = drivers.iter().map(AgentDriver::engine).collect();
-                after_tick(&engines);
+            agent_failure = agents.step(tag, &mut rows);
+            if agent_failure.is_none() && tag.ends_tick(stages) {
+                after_tick(&agents.engines());
             }
         },
     )
     .map_err(|e| SimulateError::Transport(e.to_string()))?;
     if outcome.failure.is_none() {
-        // Every agent takes the stop, as an agent process does (a masked run of no tick gives
-        // its initial row there).
-        for (i, (driver, port)) in drivers.iter_mut().zip(&mut ports).enumerate() {
-            let agent = driver.engine().id();
-            match driver.step(port, &mut |row| sink(i, &mut rows, row)) {
-                Ok(Step::Stopped { .. }) => {}
-                Ok(Step::Round(tag)) => {
-                    return Err(SimulateError::Transport(format!(
-                        "agent {agent} got round {tag} after the stop"
-                    )))
-                }
-                Err(source) => return Err(SimulateError::Agent { agent, source }),
-            }
-        }
+        agents.stop(&mut rows)?;
     }
     let sim = Simulation {
-        rows,
+        rows: rows.rows,
         ticks: outcome.ticks,
         rounds: outcome.rounds,
         accepted_steps: outcome.accepted_steps,
         rejected_steps: outcome.rejected_steps,
-        peak_u: drivers.iter().map(|d| d.engine().peak_u()).collect(),
+        peak_u: agents.drivers.iter().map(|d| d.engine().peak_u()).collect(),
         wall_seconds: outcome.wall_seconds,
         failure: outcome.failure.map(|f| agent_failure.unwrap_or(f)),
+        timings: outcome.timings,
     };
-    Ok((
-        sim,
-        drivers.into_iter().map(AgentDriver::into_engine).collect(),
-    ))
+    let engines = agents.drivers.into_iter().map(AgentDriver::into_engine);
+    Ok((sim, engines.collect()))
 }
 
 #[cfg(test)]
