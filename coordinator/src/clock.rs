@@ -10,12 +10,14 @@ use crate::cli::RunArgs;
 use anyhow::{Context, Result};
 use dptco_cli::transport::TransportKind;
 use dptco_engine::clock::Tick;
+use dptco_engine::gains::Horizon;
 use dptco_formats::clock_log::{self, PaceRecord};
 use dptco_formats::output::{self, RunRecord};
 use dptco_formats::scenario::Scenario;
 use dptco_iox::Iceoryx2;
 use dptco_protocol::drive::{self, ClockOutcome, ClockPlan};
 use dptco_protocol::transport::{LinkOptions, RunConfig, Transport};
+use dptco_wire::protocol::Protocol;
 use dptco_zenoh::Zenoh;
 use std::time::{Duration, Instant};
 
@@ -33,11 +35,9 @@ const PROGRESS_PERIOD: Duration = Duration::from_millis(100);
 pub fn run(args: &RunArgs) -> Result<()> {
     let scenario = Scenario::load(&args.scenario.scenario, &args.scenario.overrides())?;
     crate::limits::ensure_open_files(&scenario)?;
-    let topo = &scenario.topology;
     let spec = &scenario.spec;
     let schedule = scenario.schedule();
-    let stages = spec.schedule.scheme.stages() as u32;
-    let cfg = RunConfig::from_topology(&args.run, topo, spec.dimension);
+    let cfg = RunConfig::from_topology(&args.run, &scenario.topology, spec.dimension);
     // Started by a launcher, this joins the launcher's claim of the directory; started by
     // hand, it claims the directory for its run (the agents then join it).
     let _out = crate::output_dir::join_run(&args.out, "coordinator run", &args.run)?;
@@ -53,16 +53,15 @@ pub fn run(args: &RunArgs) -> Result<()> {
             Some(args.transport.zenoh_link(endpoint, &spec.runtime)?)
         }
     };
-
     let protocol = args.protocol.or(spec.runtime.protocol).unwrap_or_default();
     tracing::info!(%protocol, "round protocol");
     let plan = ClockPlan {
         schedule: &schedule,
-        stages,
+        stages: spec.schedule.scheme.stages() as u32,
         connect_timeout: Duration::from_millis(spec.runtime.connect_timeout_ms),
         stage_timeout: Duration::from_millis(spec.runtime.stage_timeout_ms),
         protocol,
-        agent_ids: topo.agents(),
+        agent_ids: scenario.topology.agents(),
         pace: args.pace,
         on_late: spec.runtime.on_late,
     };
@@ -72,36 +71,86 @@ pub fn run(args: &RunArgs) -> Result<()> {
             tracing::warn!("cannot set the paced clock's scheduling: {e}");
         }
     }
-    let horizon = scenario.horizon();
-    let expected = scenario.expected_ticks();
-    let progress_every = (expected / 10).max(1);
-    let mut last_progress = Instant::now();
-    let on_tick = |ticks: usize, tick: &Tick| {
-        if last_progress.elapsed() >= PROGRESS_PERIOD || ticks == expected {
-            println!(
-                "{PROGRESS} {ticks} {} {:?} {:?}",
-                expected,
-                tick.t_next,
-                horizon.mu(tick.t_next)
-            );
-            last_progress = Instant::now();
-        }
-        if ticks.is_multiple_of(progress_every) {
-            tracing::info!(
-                tick = ticks,
-                of = expected,
-                t = tick.t_next,
-                mu = horizon.mu(tick.t_next),
-                "progress"
-            );
-        }
-    };
+    let mut progress = Progress::new(&scenario);
+    let on_tick = |ticks: usize, tick: &Tick| progress.tick(ticks, tick);
     let outcome = match zenoh {
         None => drive_over(&Iceoryx2, &cfg, &options, &plan, on_tick)?,
         Some(link) => drive_over(&Zenoh { link }, &cfg, &options, &plan, on_tick)?,
     };
+    write_outputs(args, &scenario, &outcome, protocol)?;
+    match outcome.failure {
+        Some(f) => anyhow::bail!(
+            "run stopped at tick {} stage {}: {}",
+            f.tick,
+            f.stage,
+            f.message
+        ),
+        None => {
+            tracing::info!(
+                ticks = outcome.ticks,
+                rounds = outcome.rounds,
+                wall_seconds = outcome.wall_seconds,
+                us_per_round = 1e6 * outcome.wall_seconds / outcome.rounds.max(1) as f64,
+                "run complete"
+            );
+            Ok(())
+        }
+    }
+}
+
+/// The progress lines of a run: on stdout ([`PROGRESS`], at most every [`PROGRESS_PERIOD`],
+/// and at the last expected tick) and in the log (every tenth of the expected ticks).
+struct Progress {
+    horizon: Horizon,
+    expected: usize,
+    log_every: usize,
+    last_line: Instant,
+}
+
+impl Progress {
+    fn new(scenario: &Scenario) -> Self {
+        let expected = scenario.expected_ticks();
+        Progress {
+            horizon: scenario.horizon(),
+            expected,
+            log_every: (expected / 10).max(1),
+            last_line: Instant::now(),
+        }
+    }
+
+    /// After `ticks` completed ticks, the last of them `tick`.
+    fn tick(&mut self, ticks: usize, tick: &Tick) {
+        let mu = self.horizon.mu(tick.t_next);
+        if self.last_line.elapsed() >= PROGRESS_PERIOD || ticks == self.expected {
+            println!(
+                "{PROGRESS} {ticks} {} {:?} {:?}",
+                self.expected, tick.t_next, mu
+            );
+            self.last_line = Instant::now();
+        }
+        if ticks.is_multiple_of(self.log_every) {
+            tracing::info!(
+                tick = ticks,
+                of = self.expected,
+                t = tick.t_next,
+                mu,
+                "progress"
+            );
+        }
+    }
+}
+
+/// Writes the coordinator's `summary.json` (its public record, with `pace` for a paced run)
+/// and `clock.csv`.
+fn write_outputs(
+    args: &RunArgs,
+    scenario: &Scenario,
+    outcome: &ClockOutcome,
+    protocol: Protocol,
+) -> Result<()> {
+    let spec = &scenario.spec;
     let mut record = RunRecord::new(
-        &scenario,
+        scenario,
         "processes",
         outcome.ticks,
         outcome.rounds,
@@ -139,24 +188,7 @@ pub fn run(args: &RunArgs) -> Result<()> {
     );
     record.protocol = Some(protocol.name().to_owned());
     output::write_summary(&args.out, &record)?;
-    match outcome.failure {
-        Some(f) => anyhow::bail!(
-            "run stopped at tick {} stage {}: {}",
-            f.tick,
-            f.stage,
-            f.message
-        ),
-        None => {
-            tracing::info!(
-                ticks = outcome.ticks,
-                rounds = outcome.rounds,
-                wall_seconds = outcome.wall_seconds,
-                us_per_round = 1e6 * outcome.wall_seconds / outcome.rounds.max(1) as f64,
-                "run complete"
-            );
-            Ok(())
-        }
-    }
+    Ok(())
 }
 
 /// Creates the coordinator's end over `transport`, tells a supervising launcher that agents may

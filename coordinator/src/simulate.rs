@@ -1,16 +1,18 @@
 //! `coordinator simulate`: the in-process simulator. Like `launch`, it claims its output
 //! directory first (`crate::output_dir`). Besides the trajectories and `summary.json` it
-//! writes `clock.csv`, the wall time of every tick (`release_s` the end of the previous tick,
-//! `done_s` the moment every agent completed this one; no pace columns).
+//! writes `clock.csv`, the drive loop's own tick log (`dptco_protocol::simulate::Simulation::timings`):
+//! one row per completed tick, every attempt of an error-controlled run included, with
+//! `release_s` when its first round went out and `done_s` when every agent had completed it,
+//! in seconds since every agent was ready (no pace columns).
 
 use crate::cli::SimulateArgs;
 use anyhow::{Context, Result};
 use dptco_formats::clock_log;
-use dptco_formats::output::{self, AgentOutcome, RunRecord, TrajectoryWriter};
-use dptco_formats::scenario::Scenario;
+use dptco_formats::output::{self, AgentOutcome, RunRecord, Summary, TrajectoryWriter};
+use dptco_formats::scenario::{PrivateSpec, Scenario};
 use dptco_privacy::masks::KeyPair;
-use dptco_protocol::simulate;
-use dptco_wire::pace::TickTiming;
+use dptco_protocol::simulate::{self, Simulation};
+use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 /// Run the scenario in this process and write the output directory.
@@ -32,81 +34,14 @@ pub fn run(args: &SimulateArgs) -> Result<()> {
         "simulating in-process"
     );
     let started = Instant::now();
-    let mut writers: Vec<Option<TrajectoryWriter>> = (0..privates.len()).map(|_| None).collect();
-    let mut io_error = None;
-    // Masked mode: every agent's key pair from the operating system's random source.
-    let keys = if scenario.spec.privacy.is_masked() {
-        let keys: Result<Vec<KeyPair>, _> = privates.iter().map(|_| KeyPair::generate()).collect();
-        Some(keys.context("cannot draw the masked mode's key pairs")?)
-    } else {
-        None
-    };
-    // The wall time of every tick, from the end of the previous one (the start for the
-    // first) to the moment every agent has completed it: the mathematics alone, `clock.csv`.
-    let schedule = scenario.schedule();
-    let mut timings: Vec<TickTiming> = Vec::with_capacity(schedule.len());
-    let mut previous_done = 0.0;
-    let after_tick = |_: &[&dptco_engine::engine::AgentEngine]| {
-        let done_s = started.elapsed().as_secs_f64();
-        if let Some(tick) = schedule.ticks.get(timings.len()) {
-            timings.push(TickTiming {
-                k: tick.k,
-                t: tick.t,
-                t_next: tick.t_next,
-                due_s: None,
-                release_s: previous_done,
-                done_s,
-                lateness_s: None,
-            });
-        }
-        previous_done = done_s;
-    };
-    let (sim, _) = simulate::run_observed(
-        &scenario,
-        &privates,
-        keys,
-        |i, row| {
-            let id = privates[i].id;
-            let result = match &mut writers[i] {
-                Some(w) => w.write(row),
-                None => TrajectoryWriter::create(&args.out, id, row).and_then(|mut w| {
-                    let r = w.write(row);
-                    writers[i] = Some(w);
-                    r
-                }),
-            };
-            if let Err(e) = result {
-                io_error.get_or_insert(e);
-            }
-        },
-        after_tick,
-    )?;
-    if let Some(e) = io_error {
-        return Err(e).context("cannot write a trajectory file");
-    }
-    clock_log::write_clock_log(&args.out, &timings)?;
-    for w in writers.iter_mut().flatten() {
-        w.finish()?;
-    }
+    let keys = key_pairs(&scenario, &privates)?;
+    let mut writers = Writers::new(&args.out, &privates);
+    let sim = simulate::run(&scenario, &privates, keys, |i, row| writers.write(i, row))?;
+    writers.check()?;
+    clock_log::write_clock_log(&args.out, &sim.timings)?;
+    writers.finish()?;
     let wall_seconds = started.elapsed().as_secs_f64();
-    let outcomes: Vec<AgentOutcome> = privates
-        .iter()
-        .enumerate()
-        .map(|(i, p)| AgentOutcome::from_rows(p.id, &sim.rows[i], sim.peak_u[i]))
-        .collect();
-    let failure = sim.failure.clone();
-    let mut record = RunRecord::new(
-        &scenario,
-        "in-process",
-        sim.ticks,
-        sim.rounds,
-        wall_seconds,
-        failure,
-    );
-    record.accepted_steps = sim.accepted_steps as usize;
-    record.rejected_steps = sim.rejected_steps as usize;
-    let summary = dptco_plan::judge::summarize(&scenario, &privates, &outcomes, record)
-        .map_err(anyhow::Error::msg)?;
+    let summary = summarize(&scenario, &privates, &sim, wall_seconds)?;
     for w in &summary.warnings {
         tracing::warn!("{w}");
     }
@@ -130,4 +65,91 @@ pub fn run(args: &SimulateArgs) -> Result<()> {
         );
     }
     Ok(())
+}
+
+/// Masked mode: every agent's key pair from the operating system's random source.
+fn key_pairs(scenario: &Scenario, privates: &[PrivateSpec]) -> Result<Option<Vec<KeyPair>>> {
+    if !scenario.spec.privacy.is_masked() {
+        return Ok(None);
+    }
+    let keys: Result<Vec<KeyPair>, _> = privates.iter().map(|_| KeyPair::generate()).collect();
+    Ok(Some(
+        keys.context("cannot draw the masked mode's key pairs")?,
+    ))
+}
+
+/// Every agent's trajectory file, created with its first row; the first write error is kept
+/// (the simulation's row callback cannot fail).
+struct Writers {
+    dir: PathBuf,
+    ids: Vec<u32>,
+    files: Vec<Option<TrajectoryWriter>>,
+    error: Option<dptco_formats::output::OutputError>,
+}
+
+impl Writers {
+    fn new(dir: &Path, privates: &[PrivateSpec]) -> Self {
+        Writers {
+            dir: dir.to_path_buf(),
+            ids: privates.iter().map(|p| p.id).collect(),
+            files: privates.iter().map(|_| None).collect(),
+            error: None,
+        }
+    }
+
+    /// Appends `row` to agent `i`'s file.
+    fn write(&mut self, i: usize, row: &dptco_engine::engine::Row) {
+        let result = match &mut self.files[i] {
+            Some(w) => w.write(row),
+            None => TrajectoryWriter::create(&self.dir, self.ids[i], row).and_then(|mut w| {
+                let r = w.write(row);
+                self.files[i] = Some(w);
+                r
+            }),
+        };
+        if let Err(e) = result {
+            self.error.get_or_insert(e);
+        }
+    }
+
+    /// The first write error, if there was one.
+    fn check(&mut self) -> Result<()> {
+        match self.error.take() {
+            Some(e) => Err(e).context("cannot write a trajectory file"),
+            None => Ok(()),
+        }
+    }
+
+    /// Completes every file.
+    fn finish(&mut self) -> Result<()> {
+        for w in self.files.iter_mut().flatten() {
+            w.finish()?;
+        }
+        Ok(())
+    }
+}
+
+/// The summary of a simulation that took `wall_seconds`, judged against every private file.
+fn summarize(
+    scenario: &Scenario,
+    privates: &[PrivateSpec],
+    sim: &Simulation,
+    wall_seconds: f64,
+) -> Result<Summary> {
+    let outcomes: Vec<AgentOutcome> = privates
+        .iter()
+        .enumerate()
+        .map(|(i, p)| AgentOutcome::from_rows(p.id, &sim.rows[i], sim.peak_u[i]))
+        .collect();
+    let mut record = RunRecord::new(
+        scenario,
+        "in-process",
+        sim.ticks,
+        sim.rounds,
+        wall_seconds,
+        sim.failure.clone(),
+    );
+    record.accepted_steps = sim.accepted_steps as usize;
+    record.rejected_steps = sim.rejected_steps as usize;
+    dptco_plan::judge::summarize(scenario, privates, &outcomes, record).map_err(anyhow::Error::msg)
 }
