@@ -624,8 +624,10 @@ impl AgentPort for AgentLink {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::error::IoxCause;
     use crate::names::clock_service_name;
     use crate::tests::{clean, hand_opened, ring, unique_run_id};
+    use iceoryx2::service::builder::publish_subscribe::PublishSubscribeOpenError;
     use std::time::Duration;
 
     #[test]
@@ -636,9 +638,18 @@ mod tests {
             AgentLink::open(&cfg, 0, Instant::now() + Duration::from_millis(200)).unwrap_err();
         assert!(start.elapsed() < Duration::from_secs(2));
         match &err {
-            IpcError::OpenService { service, reason } => {
+            IpcError::OpenService { service, cause } => {
                 assert_eq!(service, &clock_service_name(&cfg.run_id));
-                assert!(reason.contains("DoesNotExist"), "{reason}");
+                assert!(
+                    matches!(
+                        cause,
+                        IoxCause::PublishSubscribeOpen(PublishSubscribeOpenError::DoesNotExist)
+                    ),
+                    "{cause:?}"
+                );
+                // The message says the cause, once; the error has no separate source.
+                assert!(err.to_string().ends_with(": DoesNotExist"), "{err}");
+                assert!(std::error::Error::source(&err).is_none());
             }
             other => panic!("unexpected {other:?}"),
         }

@@ -62,7 +62,7 @@ pub fn cleanup_run(run_id: &str) -> Result<CleanupReport, IpcError> {
         match std::fs::remove_file(&path) {
             Ok(()) => report.files_removed.push(path.clone()),
             Err(e) if e.kind() == std::io::ErrorKind::NotFound => (),
-            Err(source) => return Err(IpcError::Remove { path, source }),
+            Err(cause) => return Err(IpcError::Remove { path, cause }),
         }
         // A node directory holds only files of its node, hence of this run.
         if let Some(dir) = path.parent() {

@@ -1,9 +1,29 @@
-//! [`IpcError`], the one failure type of the iceoryx2 transport, and the constructors the
-//! other modules use to turn an iceoryx2 error into one that names its service.
+//! [`IpcError`], the one failure type of the iceoryx2 transport, [`IoxCause`], what iceoryx2
+//! (or the operating system) reported, and the constructors the other modules use to turn an
+//! iceoryx2 error into one that names its service.
+//!
+//! Convention: a variant that wraps a failure keeps it as a typed field, `cause`, and its
+//! message includes the cause (`cannot open service "…": DoesNotExist`); such a variant has
+//! no [`std::error::Error::source`], so that a chain printed with `{:#}` says the cause once.
+//! The transparent variants ([`IpcError::Config`], [`IpcError::Missing`]) are their inner
+//! error.
 
 use dptco_protocol::neighbours::Missing;
 use dptco_protocol::transport::ConfigError;
-use std::fmt::Debug;
+use iceoryx2::node::{NodeCreationFailure, NodeListFailure};
+use iceoryx2::port::listener::{ListenerCreateError, ListenerWaitError};
+use iceoryx2::port::notifier::{NotifierCreateError, NotifierNotifyError};
+use iceoryx2::port::publisher::PublisherCreateError;
+use iceoryx2::port::subscriber::SubscriberCreateError;
+use iceoryx2::port::{LoanError, ReceiveError, SendError};
+use iceoryx2::prelude::SemanticStringError;
+use iceoryx2::service::builder::event::{EventCreateError, EventOpenError};
+use iceoryx2::service::builder::publish_subscribe::{
+    PublishSubscribeCreateError, PublishSubscribeOpenError,
+};
+use iceoryx2::service::ServiceListError;
+use iceoryx2::waitset::{WaitSetAttachmentError, WaitSetCreateError, WaitSetRunError};
+use std::fmt;
 use std::path::PathBuf;
 
 /// Failures of the transport. Every message names the service, agent or file concerned.
@@ -17,63 +37,64 @@ pub enum IpcError {
     /// A call received an argument that does not fit the run (index, length).
     #[error("invalid argument: {0}")]
     InvalidArgument(String),
-    /// An iceoryx2 node could not be created.
-    #[error("cannot create iceoryx2 node {node:?}: {reason}")]
+    /// An iceoryx2 node (or the observer's wait set) could not be created.
+    #[error("cannot create iceoryx2 node {node:?}: {cause}")]
     Node {
         /// Node name.
         node: String,
-        /// iceoryx2 error.
-        reason: String,
+        /// What iceoryx2 reported.
+        cause: IoxCause,
     },
     /// A service could not be created.
-    #[error("cannot create service {service:?}: {reason}")]
+    #[error("cannot create service {service:?}: {cause}")]
     CreateService {
         /// Service name.
         service: String,
-        /// iceoryx2 error.
-        reason: String,
+        /// What iceoryx2 reported.
+        cause: IoxCause,
     },
-    /// A service could not be opened before the deadline, or cannot be opened at all.
-    #[error("cannot open service {service:?}: {reason}")]
+    /// A service could not be opened before the deadline, or cannot be opened at all (or the
+    /// services of a run could not be listed).
+    #[error("cannot open service {service:?}: {cause}")]
     OpenService {
         /// Service name.
         service: String,
-        /// iceoryx2 error.
-        reason: String,
+        /// What iceoryx2 reported.
+        cause: IoxCause,
     },
     /// A port (publisher, subscriber, notifier, listener) could not be created.
-    #[error("cannot create {port} on service {service:?}: {reason}")]
+    #[error("cannot create {port} on service {service:?}: {cause}")]
     Port {
         /// Service name.
         service: String,
         /// Kind of port.
         port: &'static str,
-        /// iceoryx2 error.
-        reason: String,
+        /// What iceoryx2 reported.
+        cause: IoxCause,
     },
     /// Loaning, sending or notifying failed.
-    #[error("cannot send on service {service:?}: {reason}")]
+    #[error("cannot send on service {service:?}: {cause}")]
     Send {
         /// Service name.
         service: String,
-        /// iceoryx2 error.
-        reason: String,
+        /// What iceoryx2 reported.
+        cause: IoxCause,
     },
     /// Receiving or waiting failed.
-    #[error("cannot receive on service {service:?}: {reason}")]
+    #[error("cannot receive on service {service:?}: {cause}")]
     Receive {
         /// Service name.
         service: String,
-        /// iceoryx2 error.
-        reason: String,
+        /// What iceoryx2 (or `ppoll`) reported.
+        cause: IoxCause,
     },
     /// Listing the nodes of the run failed.
-    #[error("cannot list the iceoryx2 nodes of run {run:?}: {reason}")]
+    #[error("cannot list the iceoryx2 nodes of run {run:?}: {cause}")]
     NodeList {
         /// Run id.
         run: String,
-        /// iceoryx2 error.
-        reason: String,
+        /// What iceoryx2 reported.
+        cause: IoxCause,
     },
     /// The coordinator's node is dead or gone.
     #[error("coordinator of run {run:?} is {state}")]
@@ -128,24 +149,139 @@ pub enum IpcError {
         nodes: Vec<String>,
     },
     /// A leftover file could not be removed.
-    #[error("cannot remove {path:?}: {source}")]
+    #[error("cannot remove {path:?}: {cause}")]
     Remove {
         /// File concerned.
         path: PathBuf,
-        /// Cause.
-        source: std::io::Error,
+        /// What the operating system reported.
+        cause: std::io::Error,
     },
 }
 
-/// Defines constructors of the variants `{ service, reason }`: `$name(service, e)` is the
+/// What iceoryx2 (or the operating system, for the wait in `ppoll`) reported: the error of
+/// the call that failed, with its type. Its message is the error's name as iceoryx2 spells the
+/// variant (`DoesNotExist`), after a few words where the call alone does not say what failed.
+#[derive(Debug)]
+pub enum IoxCause {
+    /// Creating a pub/sub service.
+    PublishSubscribeCreate(PublishSubscribeCreateError),
+    /// Opening a pub/sub service.
+    PublishSubscribeOpen(PublishSubscribeOpenError),
+    /// Creating an event service.
+    EventCreate(EventCreateError),
+    /// Opening an event service.
+    EventOpen(EventOpenError),
+    /// Creating a publisher.
+    PublisherCreate(PublisherCreateError),
+    /// Creating a subscriber.
+    SubscriberCreate(SubscriberCreateError),
+    /// Creating a notifier.
+    NotifierCreate(NotifierCreateError),
+    /// Creating a listener.
+    ListenerCreate(ListenerCreateError),
+    /// Loaning a sample.
+    Loan(LoanError),
+    /// Sending a sample.
+    Send(SendError),
+    /// Notifying the listeners.
+    Notify(NotifierNotifyError),
+    /// Receiving a sample.
+    Receive(ReceiveError),
+    /// Taking a listener's notifications.
+    ListenerWait(ListenerWaitError),
+    /// A node name that iceoryx2 refuses.
+    NodeName(SemanticStringError),
+    /// Creating a node.
+    NodeCreation(NodeCreationFailure),
+    /// Listing the nodes of a domain.
+    NodeList(NodeListFailure),
+    /// Listing the services of a domain.
+    ServiceList(ServiceListError),
+    /// Creating a wait set.
+    WaitSetCreate(WaitSetCreateError),
+    /// Attaching a listener to a wait set.
+    WaitSetAttachment(WaitSetAttachmentError),
+    /// Waiting on a wait set.
+    WaitSetRun(WaitSetRunError),
+    /// Waiting in `ppoll` on the listeners' sockets.
+    Poll(std::io::Error),
+}
+
+impl fmt::Display for IoxCause {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            IoxCause::PublishSubscribeCreate(e) => write!(f, "{e:?}"),
+            IoxCause::PublishSubscribeOpen(e) => write!(f, "{e:?}"),
+            IoxCause::EventCreate(e) => write!(f, "{e:?}"),
+            IoxCause::EventOpen(e) => write!(f, "{e:?}"),
+            IoxCause::PublisherCreate(e) => write!(f, "{e:?}"),
+            IoxCause::SubscriberCreate(e) => write!(f, "{e:?}"),
+            IoxCause::NotifierCreate(e) => write!(f, "{e:?}"),
+            IoxCause::ListenerCreate(e) => write!(f, "{e:?}"),
+            IoxCause::Loan(e) => write!(f, "{e:?}"),
+            IoxCause::Send(e) => write!(f, "{e:?}"),
+            IoxCause::Notify(e) => write!(f, "{e:?}"),
+            IoxCause::Receive(e) => write!(f, "{e:?}"),
+            IoxCause::ListenerWait(e) => write!(f, "{e:?}"),
+            IoxCause::NodeName(e) => write!(f, "{e:?}"),
+            IoxCause::NodeCreation(e) => write!(f, "{e:?}"),
+            IoxCause::NodeList(e) => write!(f, "{e:?}"),
+            IoxCause::ServiceList(e) => write!(f, "service listing failed: {e:?}"),
+            IoxCause::WaitSetCreate(e) => write!(f, "cannot create a wait set: {e:?}"),
+            IoxCause::WaitSetAttachment(e) => write!(f, "{e:?}"),
+            IoxCause::WaitSetRun(e) => write!(f, "{e:?}"),
+            IoxCause::Poll(e) => write!(f, "ppoll: {e}"),
+        }
+    }
+}
+
+/// A cause is a leaf: its message says all there is.
+impl std::error::Error for IoxCause {}
+
+/// `From` for each error type [`IoxCause`] wraps.
+macro_rules! causes {
+    ($($variant:ident($error:ty),)*) => {$(
+        impl From<$error> for IoxCause {
+            fn from(e: $error) -> Self {
+                IoxCause::$variant(e)
+            }
+        }
+    )*};
+}
+
+causes! {
+    PublishSubscribeCreate(PublishSubscribeCreateError),
+    PublishSubscribeOpen(PublishSubscribeOpenError),
+    EventCreate(EventCreateError),
+    EventOpen(EventOpenError),
+    PublisherCreate(PublisherCreateError),
+    SubscriberCreate(SubscriberCreateError),
+    NotifierCreate(NotifierCreateError),
+    ListenerCreate(ListenerCreateError),
+    Loan(LoanError),
+    Send(SendError),
+    Notify(NotifierNotifyError),
+    Receive(ReceiveError),
+    ListenerWait(ListenerWaitError),
+    NodeName(SemanticStringError),
+    NodeCreation(NodeCreationFailure),
+    NodeList(NodeListFailure),
+    ServiceList(ServiceListError),
+    WaitSetCreate(WaitSetCreateError),
+    WaitSetAttachment(WaitSetAttachmentError),
+    WaitSetRun(WaitSetRunError),
+    Poll(std::io::Error),
+}
+
+/// Defines constructors of the variants `{ service, cause }`: `$name(service, e)` is the
 /// variant for a failure `e` of iceoryx2 on `service`.
 macro_rules! service_failures {
     ($($(#[$doc:meta])* $name:ident => $variant:ident,)*) => {$(
         $(#[$doc])*
-        pub(crate) fn $name(service: &str, e: impl Debug) -> IpcError {
+        pub(crate) fn $name(service: &str, e: impl Into<IoxCause>) -> IpcError {
             IpcError::$variant {
                 service: service.to_owned(),
-                reason: format!("{e:?}"),
+                cause: e.into(),
             }
         }
     )*};
@@ -163,11 +299,11 @@ service_failures! {
 }
 
 /// Creating a `port` on `service` failed with `e`.
-pub(crate) fn port_error(service: &str, port: &'static str, e: impl Debug) -> IpcError {
+pub(crate) fn port_error(service: &str, port: &'static str, e: impl Into<IoxCause>) -> IpcError {
     IpcError::Port {
         service: service.to_owned(),
         port,
-        reason: format!("{e:?}"),
+        cause: e.into(),
     }
 }
 

@@ -158,7 +158,7 @@ mod tests;
 pub use agent::AgentLink;
 pub use cleanup::{cleanup_run, leftover_files, CleanupReport};
 pub use coordinator::CoordinatorLink;
-pub use error::IpcError;
+pub use error::{IoxCause, IpcError};
 pub use listing::{
     NodeInfo, ObservedSample, PortInfo, PortRole, ServiceInfo, ServicePattern, TypeInfo,
 };

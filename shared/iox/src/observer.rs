@@ -2,7 +2,7 @@
 //! each one it knows in the run's observer slot (subscribers and listeners only) and hands out
 //! every sample with the node of its publisher.
 
-use crate::error::{open_error, port_error, receive_error, IpcError};
+use crate::error::{open_error, port_error, receive_error, IoxCause, IpcError};
 use crate::listing::{
     NodeInfo, ObservedSample, PortInfo, PortRole, ServiceInfo, ServicePattern, TypeInfo,
 };
@@ -138,7 +138,7 @@ impl Observer {
         })
         .map_err(|e| IpcError::OpenService {
             service: format!("dptco/{run_id}/*"),
-            reason: format!("service listing failed: {e:?}"),
+            cause: e.into(),
         })?;
         listed.sort_by(|a, b| {
             (a.name().as_str(), a.messaging_pattern().to_string())
@@ -149,7 +149,7 @@ impl Observer {
             .create::<Svc>()
             .map_err(|e| IpcError::Node {
                 node: OBSERVER_NODE_NAME.to_owned(),
-                reason: format!("cannot create a wait set: {e:?}"),
+                cause: e.into(),
             })?;
         let mut observer = Self {
             run_id: run_id.to_owned(),
@@ -287,9 +287,9 @@ impl Observer {
     /// Blocks until a notifier of the run signals an event service, or `timeout` passes; then
     /// consumes the pending event notifications. Never notifies. Call [`Observer::drain`] next.
     pub fn wait(&self, timeout: Duration) -> Result<(), IpcError> {
-        let wait_error = |e: &dyn Debug| IpcError::Receive {
+        let wait_error = |cause: IoxCause| IpcError::Receive {
             service: format!("dptco/{}/* (events)", self.run_id),
-            reason: format!("{e:?}"),
+            cause,
         };
         if !self.events.is_empty() {
             let mut guards = Vec::with_capacity(self.events.len());
@@ -297,12 +297,12 @@ impl Observer {
                 guards.push(
                     self.waitset
                         .attach_notification(&port.listener)
-                        .map_err(|e| wait_error(&e))?,
+                        .map_err(|e| wait_error(e.into()))?,
                 );
             }
             self.waitset
                 .wait_and_process_once_with_timeout(|_| CallbackProgression::Stop, timeout)
-                .map_err(|e| wait_error(&e))?;
+                .map_err(|e| wait_error(e.into()))?;
         } else {
             std::thread::sleep(timeout);
         }

@@ -7,7 +7,7 @@
 //! event service of its own ([`RunServices::wake`]), which the agents it reads notify after
 //! each estimate under the per-tick protocol.
 
-use crate::error::{create_error, open_error, port_error, IpcError};
+use crate::error::{create_error, open_error, port_error, IoxCause, IpcError};
 use crate::names::{
     clock_service_name, done_service_name, estimate_service_name, key_service_name, service_name,
     wake_service_name, Svc, EVENT_ID_MAX, EVENT_PEER_DEAD, EVENT_SAMPLE, OBSERVER_BUFFER,
@@ -413,21 +413,21 @@ fn with_limits<P: Debug + IceoryxSend + ?Sized, H: Debug + ZeroCopySend>(
 /// Creates the node `name` in the run's domain `config`, with iceoryx2's signal handling off
 /// (the binaries handle signals).
 pub(crate) fn create_node(config: &Config, name: &str) -> Result<Node<Svc>, IpcError> {
-    let err = |reason: String| IpcError::Node {
+    let err = |cause: IoxCause| IpcError::Node {
         node: name.to_owned(),
-        reason,
+        cause,
     };
-    let node_name = NodeName::new(name).map_err(|e| err(format!("{e:?}")))?;
+    let node_name = NodeName::new(name).map_err(|e| err(e.into()))?;
     NodeBuilder::new()
         .name(&node_name)
         .config(config)
         .signal_handling_mode(SignalHandlingMode::Disabled)
         .create::<Svc>()
-        .map_err(|e| err(format!("{e:?}")))
+        .map_err(|e| err(e.into()))
 }
 
 /// An error of opening a service that may go away if the opener tries again.
-trait Transient: Debug {
+trait Transient: Into<IoxCause> {
     /// Whether the service does not exist yet, is being created or removed, or the attempt
     /// was interrupted.
     fn transient(&self) -> bool;

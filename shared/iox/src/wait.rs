@@ -3,7 +3,7 @@
 //! peers' nodes ([`liveness_of`], [`liveness_and_pids`]). A node found dead has its stale
 //! resources removed, which also wakes the listeners of its services with the peer-dead event.
 
-use crate::error::IpcError;
+use crate::error::{IoxCause, IpcError};
 use crate::names::{Svc, EVENT_PEER_DEAD};
 use iceoryx2::config::Config;
 use iceoryx2::node::{NodeState, NodeView};
@@ -90,7 +90,7 @@ pub(crate) fn list_nodes(
     })
     .map_err(|e| IpcError::NodeList {
         run: run.to_owned(),
-        reason: format!("{e:?}"),
+        cause: e.into(),
     })
 }
 
@@ -146,7 +146,7 @@ pub(crate) fn wait_on_any(
             .map(|(_, s)| *s)
             .collect::<Vec<_>>()
             .join(", "),
-        reason: format!("ppoll: {e}"),
+        cause: IoxCause::Poll(e),
     })?;
     take_all(&mut peer_dead)?;
     Ok(peer_dead)
@@ -164,7 +164,7 @@ fn take(listener: &Listener<Svc>, service: &str, peer_dead: &mut bool) -> Result
         Err(iceoryx2::port::listener::ListenerWaitError::InterruptSignal) => Ok(0),
         Err(e) => Err(IpcError::Receive {
             service: service.to_owned(),
-            reason: format!("{e:?}"),
+            cause: e.into(),
         }),
     }
 }
