@@ -66,5 +66,5 @@ pub mod transport;
 
 pub use agent::ZenohAgent;
 pub use coordinator::ZenohCoordinator;
-pub use error::ZenohError;
+pub use error::{ZenohCause, ZenohError};
 pub use transport::{Zenoh, ZenohLink};

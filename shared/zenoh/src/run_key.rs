@@ -7,7 +7,7 @@
 //! keygen` writes one to a file (mode 0600) that is copied to every host and named with
 //! `--run-key FILE`.
 
-use dptco_wire::envelope::{RunKey, RUN_KEY_LEN};
+use dptco_wire::envelope::{RunKey, RunKeyError, RUN_KEY_LEN};
 use std::io::Write;
 use std::os::unix::fs::OpenOptionsExt;
 use std::path::Path;
@@ -16,24 +16,25 @@ use thiserror::Error;
 /// The environment variable that carries a run key as hexadecimal digits.
 pub const RUN_KEY_ENV: &str = "DPTCO_RUN_KEY";
 
-/// A run key that could not be had.
+/// A run key that could not be had. As in [`crate::error`], a wrapped failure is a typed
+/// field, `cause`, that the message includes, and there is no separate source.
 #[derive(Debug, Error)]
 pub enum RunKeyFileError {
     /// The file could not be read or written.
-    #[error("run key file {path}: {source}")]
+    #[error("run key file {path}: {cause}")]
     Io {
         /// The file.
         path: String,
-        /// The error.
-        source: std::io::Error,
+        /// What the operating system reported.
+        cause: std::io::Error,
     },
     /// The file or variable does not hold a key.
-    #[error("{origin}: {reason}")]
+    #[error("{origin}: {cause}")]
     Invalid {
         /// The file, or the variable.
         origin: String,
-        /// What is wrong.
-        reason: String,
+        /// What is wrong with its text.
+        cause: RunKeyError,
     },
     /// No key was given.
     #[error(
@@ -43,22 +44,22 @@ pub enum RunKeyFileError {
     Absent,
     /// The operating system's random source failed.
     #[error("cannot draw a run key: {0}")]
-    Random(String),
+    Random(getrandom::Error),
 }
 
 /// A fresh run key from the operating system's random source.
 pub fn generate() -> Result<RunKey, RunKeyFileError> {
     let mut bytes = [0u8; RUN_KEY_LEN];
-    getrandom::fill(&mut bytes).map_err(|e| RunKeyFileError::Random(e.to_string()))?;
+    getrandom::fill(&mut bytes).map_err(RunKeyFileError::Random)?;
     Ok(RunKey::from_bytes(bytes))
 }
 
 /// Writes `key` to a new file at `path`, readable only by its owner. An existing file is
 /// refused.
 pub fn write(path: &Path, key: &RunKey) -> Result<(), RunKeyFileError> {
-    let io = |source| RunKeyFileError::Io {
+    let io = |cause| RunKeyFileError::Io {
         path: path.display().to_string(),
-        source,
+        cause,
     };
     let mut file = std::fs::OpenOptions::new()
         .write(true)
@@ -71,13 +72,13 @@ pub fn write(path: &Path, key: &RunKey) -> Result<(), RunKeyFileError> {
 
 /// The key in the file at `path`.
 pub fn read(path: &Path) -> Result<RunKey, RunKeyFileError> {
-    let text = std::fs::read_to_string(path).map_err(|source| RunKeyFileError::Io {
+    let text = std::fs::read_to_string(path).map_err(|cause| RunKeyFileError::Io {
         path: path.display().to_string(),
-        source,
+        cause,
     })?;
-    RunKey::from_hex(&text).map_err(|e| RunKeyFileError::Invalid {
+    RunKey::from_hex(&text).map_err(|cause| RunKeyFileError::Invalid {
         origin: path.display().to_string(),
-        reason: e.to_string(),
+        cause,
     })
 }
 
@@ -87,9 +88,9 @@ pub fn resolve(file: Option<&Path>) -> Result<RunKey, RunKeyFileError> {
         return read(path);
     }
     match std::env::var(RUN_KEY_ENV) {
-        Ok(text) => RunKey::from_hex(&text).map_err(|e| RunKeyFileError::Invalid {
+        Ok(text) => RunKey::from_hex(&text).map_err(|cause| RunKeyFileError::Invalid {
             origin: RUN_KEY_ENV.to_owned(),
-            reason: e.to_string(),
+            cause,
         }),
         Err(_) => Err(RunKeyFileError::Absent),
     }
@@ -111,10 +112,14 @@ mod tests {
         assert_eq!(read(&path).unwrap(), key);
         let mode = std::fs::metadata(&path).unwrap().permissions().mode();
         assert_eq!(mode & 0o077, 0, "mode {mode:o}");
-        assert!(matches!(
-            write(&path, &key),
-            Err(RunKeyFileError::Io { .. })
-        ));
+        let existing = write(&path, &key).unwrap_err();
+        assert!(
+            matches!(&existing, RunKeyFileError::Io { cause, .. }
+                if cause.kind() == std::io::ErrorKind::AlreadyExists),
+            "{existing:?}"
+        );
+        // The cause is said once, in the message.
+        assert!(std::error::Error::source(&existing).is_none());
         std::fs::write(&path, "12").unwrap();
         let err = read(&path).unwrap_err().to_string();
         assert!(

@@ -8,7 +8,7 @@
 //! [`Inbox`] in arrival order, so the protocol waits on one channel with one deadline and
 //! never polls.
 
-use crate::error::{reason, ZenohError};
+use crate::error::ZenohError;
 use dptco_wire::envelope::{seal_version, NetMessage, RunKey};
 use std::sync::mpsc::{self, Receiver, RecvTimeoutError, Sender};
 use std::time::{Duration, Instant};
@@ -48,7 +48,7 @@ fn set(config: &mut Config, setting: &'static str, value: String) -> Result<(), 
         .map_err(|e| ZenohError::Setting {
             setting,
             value,
-            reason: reason(&e),
+            cause: e.into(),
         })
 }
 
@@ -126,7 +126,7 @@ pub fn open_session(spec: &SessionSpec<'_>) -> Result<Session, ZenohError> {
             Role::Member => "connect to",
         },
         endpoint: spec.endpoint.to_owned(),
-        reason: reason(&e),
+        cause: e.into(),
     })
 }
 
@@ -146,7 +146,7 @@ fn probe_listen(endpoint: &str) -> Result<(), ZenohError> {
             return Err(ZenohError::Open {
                 action: "listen on",
                 endpoint: endpoint.to_owned(),
-                reason: e.to_string(),
+                cause: e.into(),
             });
         }
     }
@@ -303,7 +303,7 @@ impl Outlet {
             .wait()
             .map_err(|e| ZenohError::Send {
                 key: self.key.clone(),
-                reason: reason(&e),
+                cause: e.into(),
             })
     }
 }
@@ -325,7 +325,16 @@ mod tests {
     fn a_taken_port_is_named_with_the_system_reason() {
         let taken = std::net::TcpListener::bind("127.0.0.1:0").unwrap();
         let endpoint = format!("tcp/{}", taken.local_addr().unwrap());
-        let err = probe_listen(&endpoint).unwrap_err().to_string();
+        let err = probe_listen(&endpoint).unwrap_err();
+        assert!(
+            matches!(
+                &err,
+                ZenohError::Open { cause: crate::error::ZenohCause::Io(e), .. }
+                    if e.kind() == std::io::ErrorKind::AddrInUse
+            ),
+            "{err:?}"
+        );
+        let err = err.to_string();
         assert!(err.contains(&endpoint) && err.contains("in use"), "{err}");
         drop(taken);
         probe_listen("udp/127.0.0.1:1").unwrap();
