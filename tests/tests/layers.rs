@@ -51,7 +51,7 @@ const IOX: [&str; 4] = [
 const ZENOH: [&str; 1] = ["zenoh"];
 
 /// The workspace's library crates from the bottom up.
-const LAYERS: [Layer; 11] = [
+const LAYERS: [Layer; 12] = [
     Layer {
         name: "dptco-engine",
         direct: &["nalgebra", "serde", "thiserror"],
@@ -250,6 +250,25 @@ const LAYERS: [Layer; 11] = [
         ],
         denied: &[&["indicatif"], &IOX],
         denied_prefixes: &[],
+    },
+    Layer {
+        name: "dptco-launch",
+        direct: &["dptco-os", "tokio", "thiserror"],
+        below: &["dptco-os"],
+        // Processes only: no dptco data, no transport, no command line or progress bar (the
+        // launcher's), no binaries' error handling.
+        denied: &[
+            &[
+                "clap",
+                "tracing-subscriber",
+                "anyhow",
+                "indicatif",
+                "serde_json",
+                "toml",
+            ],
+            &IOX,
+        ],
+        denied_prefixes: &ZENOH,
     },
 ];
 
