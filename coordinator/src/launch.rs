@@ -13,16 +13,22 @@
 //! leftovers of dead runs (`crate::clean`). Under `--placement auto` it then runs the handoff
 //! probe (`dptco_os::probe`) and places the processes by `dptco_os::placement::auto_choice`;
 //! the choice is logged and, after the run, recorded in `summary.json` (`placement`).
+//!
+//! The processes themselves are supervised by `dptco_launch`: this module prepares their
+//! commands (arguments, environment, cores and scheduling), says which lines of theirs are
+//! control lines (services ready, recorder attached, progress), and turns the outcome into
+//! the launcher's messages.
 
 use crate::analysis;
 use crate::cli::LaunchArgs;
 use crate::clock::{PROGRESS, SERVICES_READY};
 use crate::record::RECORDER_ATTACHED;
-use anyhow::{bail, Context, Result};
+use anyhow::{anyhow, bail, Context, Result};
 use dptco_cli::transport::TransportKind;
 use dptco_cli::LogFormat;
 use dptco_formats::output::{self, PlacementRecord, RunRecord};
 use dptco_formats::scenario::Scenario;
+use dptco_launch::{ChildSpec, Output, StopPolicy, SuperviseError, Supervisor};
 use dptco_os::placement::{self, Placement};
 use dptco_os::probe;
 use dptco_os::sched::{self, Scheduling};
@@ -30,31 +36,18 @@ use dptco_protocol::transport::validate_run_id;
 use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
 use std::ffi::OsString;
 use std::path::{Path, PathBuf};
-use std::process::{ExitStatus, Stdio};
+use std::process::Command;
+use std::sync::Arc;
 use std::time::Duration;
-use tokio::io::{AsyncBufReadExt, AsyncRead, BufReader};
-use tokio::process::Command;
-use tokio::sync::{mpsc, oneshot, watch};
 
-/// How long the other processes get to exit by themselves after the first failure.
+/// How long the other processes get to exit by themselves after the first failure (they see
+/// the coordinator's abort, or its death); then they are killed.
 const GRACE: Duration = Duration::from_secs(3);
-
-type Exit = (String, std::io::Result<ExitStatus>);
 
 /// Launch a run and report its results.
 pub fn run(args: &LaunchArgs, log_format: LogFormat) -> Result<()> {
     let scenario = Scenario::load(&args.scenario.scenario, &args.scenario.overrides())?;
-    // Pre-flight: every private file must be valid before any process starts, unless this
-    // machine is not to read them (then each agent checks its own).
-    if args.no_preflight {
-        tracing::info!("--no-preflight: no private file is read here; each agent checks its own");
-    } else {
-        let privates = scenario.load_all_private()?;
-        // A step outside the scheme's stability region would fail mid-run instead.
-        dptco_plan::stability::check_step(&scenario, &privates)?;
-        // The predicted generator error at t_end, with a warning if it is poor.
-        crate::plan::preflight(&scenario, &privates);
-    }
+    preflight(args, &scenario)?;
     let run_id = args.run.clone().unwrap_or_else(default_run_id);
     validate_run_id(&run_id)?;
     let network = NetworkRun::prepare(args)?;
@@ -77,26 +70,49 @@ pub fn run(args: &LaunchArgs, log_format: LogFormat) -> Result<()> {
         log_format == LogFormat::Json,
     );
     let placed = Placed::choose(args, scenario.topology.n(), network.is_some())?;
+    let launch = Launch {
+        args,
+        scenario: &scenario,
+        run_id: &run_id,
+        log_format,
+        network: network.as_ref(),
+        console: console.clone(),
+    };
+    let children = launch.children(&placed, &agent_bin)?;
     let runtime = tokio::runtime::Builder::new_current_thread()
         .enable_all()
         .build()?;
-    let supervised = runtime.block_on(supervise(
-        args,
-        &placed,
-        &scenario,
-        &run_id,
-        &agent_bin,
-        &console,
-        log_format,
-        network.as_ref(),
-    ));
+    let supervised = runtime.block_on(launch.supervise(children));
     console.finish();
-    // Every process of the run has exited: remove what is left of the run's iceoryx2 domain.
-    if let Err(e) = dptco_iox::cleanup_run(&run_id) {
+    after_run(args, &scenario, &run_id, &placed);
+    match supervised {
+        Err(e) => Err(complete_failed(args, &scenario, e)),
+        Ok(()) => report(args, &scenario),
+    }
+}
+
+/// Every private file must be valid before any process starts, unless this machine is not to
+/// read them (then each agent checks its own).
+fn preflight(args: &LaunchArgs, scenario: &Scenario) -> Result<()> {
+    if args.no_preflight {
+        tracing::info!("--no-preflight: no private file is read here; each agent checks its own");
+        return Ok(());
+    }
+    let privates = scenario.load_all_private()?;
+    // A step outside the scheme's stability region would fail mid-run instead.
+    dptco_plan::stability::check_step(scenario, &privates)?;
+    // The predicted generator error at t_end, with a warning if it is poor.
+    crate::plan::preflight(scenario, &privates);
+    Ok(())
+}
+
+/// Once every process of the run has exited: removes what is left of the run's iceoryx2
+/// domain, records the placement and cuts the zero tail of a killed agent's trajectory.
+fn after_run(args: &LaunchArgs, scenario: &Scenario, run_id: &str, placed: &Placed) {
+    if let Err(e) = dptco_iox::cleanup_run(run_id) {
         tracing::warn!("cleanup of run {run_id} failed: {e}");
     }
     placed.record_in(&args.out);
-    // An agent that was killed leaves its trajectory with a zero tail: cut it.
     for &id in scenario.topology.agents() {
         let path = args.out.join(output::csv_name(id));
         match output::trim_zero_tail(&path) {
@@ -106,20 +122,26 @@ pub fn run(args: &LaunchArgs, log_format: LogFormat) -> Result<()> {
             Err(e) => tracing::warn!("cannot check a trajectory: {e}"),
         }
     }
-    if let Err(e) = supervised {
-        // Complete the summary as far as the trajectories go: it records the failing agent,
-        // the tick, and every agent's last finite state.
-        let record = RunRecord::read(&args.out.join("summary.json")).ok();
-        if record.is_some() && !args.no_preflight {
-            if let Err(why) = analysis::complete_summary(&scenario, &args.out) {
-                tracing::warn!("could not complete the summary of the failed run: {why:#}");
-            }
+}
+
+/// Completes the summary of a failed run as far as the trajectories go (it records the
+/// failing agent, the tick, and every agent's last finite state), and returns the run's error
+/// with the coordinator's account of it.
+fn complete_failed(args: &LaunchArgs, scenario: &Scenario, e: anyhow::Error) -> anyhow::Error {
+    let record = RunRecord::read(&args.out.join("summary.json")).ok();
+    if record.is_some() && !args.no_preflight {
+        if let Err(why) = analysis::complete_summary(scenario, &args.out) {
+            tracing::warn!("could not complete the summary of the failed run: {why:#}");
         }
-        if let Some(f) = record.and_then(|r| r.failure) {
-            bail!("{e:#}; the coordinator reports: {}", f.message);
-        }
-        return Err(e);
     }
+    match record.and_then(|r| r.failure) {
+        Some(f) => anyhow!("{e:#}; the coordinator reports: {}", f.message),
+        None => e,
+    }
+}
+
+/// The results of a successful run: the analysis into `summary.json` and its table.
+fn report(args: &LaunchArgs, scenario: &Scenario) -> Result<()> {
     if args.no_preflight {
         if !args.quiet {
             println!(
@@ -129,7 +151,7 @@ pub fn run(args: &LaunchArgs, log_format: LogFormat) -> Result<()> {
         }
         return Ok(());
     }
-    let summary = analysis::complete_summary(&scenario, &args.out)?;
+    let summary = analysis::complete_summary(scenario, &args.out)?;
     if !args.quiet {
         print!("{}", analysis::table(&summary));
         println!("outputs: {}", args.out.display());
@@ -345,66 +367,14 @@ impl Console {
     }
 }
 
-/// What a forwarder watches for in a child's stdout.
-struct Watch {
-    /// The line that says the child is ready (consumed, reported on `ready`).
-    marker: &'static str,
-    ready: Option<oneshot::Sender<()>>,
-    horizon: (f64, f64),
-}
-
-/// Forward each line of a child's output with a prefix; coordinator control lines (services
-/// ready, progress) are consumed instead.
-fn forward(
-    label: String,
-    stream: impl AsyncRead + Unpin + Send + 'static,
-    console: Console,
-    mut watch: Option<Watch>,
-) {
-    tokio::spawn(async move {
-        let mut lines = BufReader::new(stream).lines();
-        while let Ok(Some(line)) = lines.next_line().await {
-            if let Some(w) = watch.as_mut() {
-                if line.starts_with(w.marker) {
-                    if let Some(tx) = w.ready.take() {
-                        let _ = tx.send(());
-                    }
-                    continue;
-                }
-                if line.starts_with(PROGRESS) {
-                    console.progress(&line, w.horizon.0, w.horizon.1);
-                    continue;
-                }
-            }
-            console.forwarded(&label, &line);
-        }
-    });
-}
-
-/// Resolves once `true` has been sent on the kill channel (never if the sender is gone).
-async fn killed(rx: &mut watch::Receiver<bool>) {
-    loop {
-        if *rx.borrow_and_update() {
-            return;
-        }
-        if rx.changed().await.is_err() {
-            std::future::pending::<()>().await;
-        }
+impl Output for Console {
+    fn child_line(&self, child: &str, line: &str) {
+        self.forwarded(child, line);
     }
-}
 
-/// The processes of a run being supervised.
-struct Children {
-    exits: mpsc::UnboundedSender<Exit>,
-    kill: watch::Receiver<bool>,
-    console: Console,
-    /// Cores of the run, and how many processes were started so far (the slot of the next).
-    placement: Placement,
-    scheduling: Scheduling,
-    cpus: Vec<usize>,
-    started: std::cell::Cell<usize>,
-    /// Environment variables set in every child.
-    env: Vec<(&'static str, String)>,
+    fn notice(&self, text: &str) {
+        self.line(text);
+    }
 }
 
 /// Whether a child takes part in the rounds or only watches them.
@@ -416,245 +386,347 @@ enum Role {
     Observer,
 }
 
-impl Children {
-    /// Spawn one child; its exit status is sent on `exits`; a `true` on `kill` kills it. A
-    /// [`Role::Round`] child gets the core of its placement slot and the run's scheduling
-    /// policy; a [`Role::Observer`] (the recorder) takes no slot and runs under the normal
-    /// policy on [`placement::observer_cpus`], so that it keeps up with the run.
-    fn spawn(
-        &self,
-        label: String,
-        program: &Path,
-        args: Vec<OsString>,
-        watch: Option<Watch>,
-        role: Role,
-    ) -> Result<()> {
-        let mut command = Command::new(program);
+/// Where each child runs: the cores of the run, and how many round processes were placed so
+/// far (the slot of the next).
+struct Slots<'a> {
+    placed: &'a Placed,
+    scheduling: Scheduling,
+    next: usize,
+}
+
+impl Slots<'_> {
+    /// Places `command` for `label`: a [`Role::Round`] child gets the core of the next
+    /// placement slot and the run's scheduling policy; a [`Role::Observer`] (the recorder)
+    /// takes no slot and runs under the normal policy on [`placement::observer_cpus`], so
+    /// that it keeps up with the run.
+    fn place(&mut self, command: &mut Command, label: &str, role: Role) -> Result<()> {
+        let placed = self.placed;
         let (cpus, scheduling) = match role {
             Role::Round => {
-                let slot = self.started.replace(self.started.get() + 1);
-                let cpus: Vec<usize> = self
-                    .placement
-                    .cpu_for(&self.cpus, slot)
-                    .into_iter()
-                    .collect();
-                (cpus, self.scheduling)
+                let slot = self.next;
+                self.next += 1;
+                let cpu = placed.placement.cpu_for(&placed.cpus, slot);
+                (cpu.into_iter().collect(), self.scheduling)
             }
             Role::Observer => (
-                placement::observer_cpus(self.placement, &self.cpus),
+                placement::observer_cpus(placed.placement, &placed.cpus),
                 Scheduling::Normal,
             ),
         };
-        sched::prepare_command(command.as_std_mut(), &cpus, Some(scheduling))
-            .with_context(|| format!("cannot place {label} (cpus {cpus:?}, {scheduling})"))?;
-        let mut child = command
-            .envs(self.env.iter().map(|(k, v)| (*k, v.as_str())))
-            .args(args)
-            .stdin(Stdio::null())
-            .stdout(Stdio::piped())
-            .stderr(Stdio::piped())
-            .kill_on_drop(true)
-            .spawn()
-            .with_context(|| format!("cannot start {label} ({})", program.display()))?;
-        if let Some(out) = child.stdout.take() {
-            forward(label.clone(), out, self.console.clone(), watch);
-        }
-        if let Some(err) = child.stderr.take() {
-            forward(label.clone(), err, self.console.clone(), None);
-        }
-        let (exits, mut kill) = (self.exits.clone(), self.kill.clone());
-        tokio::spawn(async move {
-            let status = tokio::select! {
-                s = child.wait() => s,
-                _ = killed(&mut kill) => {
-                    let _ = child.start_kill();
-                    child.wait().await
-                }
-            };
-            let _ = exits.send((label, status));
-        });
-        Ok(())
-    }
-
-    /// Spawns `label`, a copy of this executable, and waits until it prints `marker`; fails
-    /// if it exits first, saying it stopped before `what`.
-    async fn spawn_announced(
-        &self,
-        label: &str,
-        args: Vec<OsString>,
-        (marker, horizon): (&'static str, (f64, f64)),
-        role: Role,
-        exit_rx: &mut mpsc::UnboundedReceiver<Exit>,
-        what: &str,
-    ) -> Result<()> {
-        let (ready_tx, ready_rx) = oneshot::channel();
-        let watch = Watch {
-            marker,
-            ready: Some(ready_tx),
-            horizon,
-        };
-        self.spawn(
-            label.to_owned(),
-            &std::env::current_exe()?,
-            args,
-            Some(watch),
-            role,
-        )?;
-        if ready_rx.await.is_err() {
-            let status = exit_rx.recv().await.map(|(_, s)| s);
-            bail!("the {label} stopped before {what} ({status:?})");
-        }
-        Ok(())
+        sched::prepare_command(command, &cpus, Some(scheduling))
+            .with_context(|| format!("cannot place {label} (cpus {cpus:?}, {scheduling})"))
     }
 }
 
-// Each argument is one piece of the launch decided in `run` before the runtime starts.
-#[allow(clippy::too_many_arguments)]
-async fn supervise(
-    args: &LaunchArgs,
-    placed: &Placed,
-    scenario: &Scenario,
-    run_id: &str,
-    agent_bin: &Path,
-    console: &Console,
+/// The pieces of a launch decided in [`run`] before the runtime starts.
+struct Launch<'a> {
+    args: &'a LaunchArgs,
+    scenario: &'a Scenario,
+    run_id: &'a str,
     log_format: LogFormat,
-    network: Option<&NetworkRun>,
-) -> Result<()> {
-    // Handlers first: a SIGINT or SIGTERM that arrives while the processes start must stop
-    // them, not end this process with the run left behind.
-    use tokio::signal::unix::{signal, SignalKind};
-    let mut interrupt = signal(SignalKind::interrupt()).context("cannot handle SIGINT")?;
-    let mut terminate = signal(SignalKind::terminate()).context("cannot handle SIGTERM")?;
-    let (exit_tx, mut exit_rx) = mpsc::unbounded_channel();
-    let (kill_tx, kill_rx) = watch::channel(false);
-    let children = Children {
-        exits: exit_tx,
-        kill: kill_rx,
-        console: console.clone(),
-        placement: placed.placement,
-        scheduling: args.scheduling,
-        cpus: placed.cpus.clone(),
-        started: std::cell::Cell::new(0),
-        env: network
-            .and_then(|n| n.key_env.clone())
-            .map(|key| (dptco_zenoh::run_key::RUN_KEY_ENV, key))
-            .into_iter()
-            .collect(),
-    };
-    let out: OsString = args.out.clone().into();
-    let common = |extra: Vec<OsString>| {
+    network: Option<&'a NetworkRun>,
+    console: Console,
+}
+
+impl Launch<'_> {
+    /// The arguments every child gets (scenario, run, output, logs, transport, pace), then
+    /// `extra`.
+    fn common_args(&self, extra: Vec<OsString>) -> Vec<OsString> {
+        let args = self.args;
         let mut a = args.scenario.to_args();
-        a.extend(["--run".into(), run_id.into(), "--out".into(), out.clone()]);
-        a.extend(log_format.to_args());
+        a.extend(["--run".into(), self.run_id.into()]);
+        a.extend(["--out".into(), args.out.clone().into()]);
+        a.extend(self.log_format.to_args());
         a.extend(args.transport.to_args());
         a.extend(["--pace".into(), args.pace.to_string().into()]);
         a.extend(extra);
         a
-    };
-    let horizon = (scenario.spec.big_t, scenario.spec.t0);
-    let mut coordinator_args: Vec<OsString> = vec!["run".into()];
-    coordinator_args.extend(common(match network {
-        Some(n) => vec!["--listen".into(), n.listen.clone().into()],
-        None => vec![],
-    }));
-    // The coordinator decides the protocol; the agents follow the ticks it sends.
-    if let Some(protocol) = args.protocol {
-        coordinator_args.extend(["--protocol".into(), protocol.to_string().into()]);
     }
-    // Agents start once the coordinator has created every service of the run.
-    children
-        .spawn_announced(
-            "coordinator",
-            coordinator_args,
-            (SERVICES_READY, horizon),
-            Role::Round,
-            &mut exit_rx,
-            "creating the run's services",
-        )
-        .await?;
-    if args.record {
-        // The recorder attaches to every service before any sample is sent.
-        let mut recorder_args: Vec<OsString> = vec!["record".into()];
-        recorder_args.extend(common(vec![]));
-        children
-            .spawn_announced(
-                "recorder",
-                recorder_args,
-                (RECORDER_ATTACHED, horizon),
-                Role::Observer,
-                &mut exit_rx,
-                "attaching to the run",
-            )
-            .await?;
+
+    /// `coordinator run ...`, with `--listen` over zenoh. The coordinator decides the
+    /// protocol; the agents follow the ticks it sends.
+    fn coordinator_args(&self) -> Vec<OsString> {
+        let mut a: Vec<OsString> = vec!["run".into()];
+        a.extend(self.common_args(match self.network {
+            Some(n) => vec!["--listen".into(), n.listen.clone().into()],
+            None => vec![],
+        }));
+        if let Some(protocol) = self.args.protocol {
+            a.extend(["--protocol".into(), protocol.to_string().into()]);
+        }
+        a
     }
-    let agents = scenario.topology.agents().to_vec();
-    let test_delay: Vec<OsString> = match args.test_stage_delay_us {
-        0 => vec![],
-        us => vec!["--test-stage-delay-us".into(), us.to_string().into()],
-    };
-    for &id in &agents {
-        children.spawn(
-            format!("agent {id}"),
-            agent_bin,
-            common(
-                match network {
-                    Some(n) => vec![
-                        "--id".into(),
-                        id.to_string().into(),
-                        "--connect".into(),
-                        n.connect.clone().into(),
-                    ],
-                    None => vec!["--id".into(), id.to_string().into()],
-                }
-                .into_iter()
-                .chain(test_delay.clone())
-                .collect(),
-            ),
-            None,
-            Role::Round,
-        )?;
+
+    /// `coordinator record ...`.
+    fn recorder_args(&self) -> Vec<OsString> {
+        let mut a: Vec<OsString> = vec!["record".into()];
+        a.extend(self.common_args(vec![]));
+        a
     }
-    drop(children);
-    tracing::info!(
-        run = run_id,
-        agents = agents.len(),
-        "launched coordinator and agents"
-    );
-    let mut first_failure: Option<String> = None;
-    let mut kill_deadline: Option<tokio::time::Instant> = None;
-    loop {
-        tokio::select! {
-            exit = exit_rx.recv() => {
-                let Some((label, status)) = exit else { break };
-                let ok = matches!(&status, Ok(s) if s.success());
-                if !ok && first_failure.is_none() {
-                    let how = match status {
-                        Ok(s) => s.to_string(),
-                        Err(e) => e.to_string(),
-                    };
-                    console.line(&format!("{label} failed ({how}); stopping the run"));
-                    first_failure = Some(format!("{label} failed ({how})"));
-                    kill_deadline = Some(tokio::time::Instant::now() + GRACE);
-                }
+
+    /// `agent ... --id ID`, with `--connect` over zenoh and the test-only stage delay.
+    fn agent_args(&self, id: u32) -> Vec<OsString> {
+        let mut extra: Vec<OsString> = vec!["--id".into(), id.to_string().into()];
+        if let Some(n) = self.network {
+            extra.extend(["--connect".into(), n.connect.clone().into()]);
+        }
+        if self.args.test_stage_delay_us != 0 {
+            let us = self.args.test_stage_delay_us.to_string();
+            extra.extend(["--test-stage-delay-us".into(), us.into()]);
+        }
+        self.common_args(extra)
+    }
+
+    /// The command of child `label`: `program` with `args`, the run key in its environment
+    /// (zenoh without `--run-key`), placed as `role` says.
+    fn command(
+        &self,
+        slots: &mut Slots<'_>,
+        (label, role): (&str, Role),
+        program: &Path,
+        args: Vec<OsString>,
+    ) -> Result<Command> {
+        let mut command = Command::new(program);
+        command.args(args);
+        if let Some(key) = self.network.and_then(|n| n.key_env.as_ref()) {
+            command.env(dptco_zenoh::run_key::RUN_KEY_ENV, key);
+        }
+        slots.place(&mut command, label, role)?;
+        Ok(command)
+    }
+
+    /// The children in the order they start: the coordinator (agents start once it has
+    /// created every service of the run), the recorder with `--record` (it attaches to every
+    /// service before any sample is sent), then the agents. Each command is placed here,
+    /// before any starts.
+    fn children(&self, placed: &Placed, agent_bin: &Path) -> Result<Vec<ChildSpec>> {
+        let me = std::env::current_exe().context("cannot locate this executable")?;
+        let mut slots = Slots {
+            placed,
+            scheduling: self.args.scheduling,
+            next: 0,
+        };
+        let coordinator = ("coordinator", Role::Round);
+        let command = self.command(&mut slots, coordinator, &me, self.coordinator_args())?;
+        let mut children = vec![self
+            .announced("coordinator", command)
+            .ready_line(SERVICES_READY, "creating the run's services")];
+        if self.args.record {
+            let recorder = ("recorder", Role::Observer);
+            let command = self.command(&mut slots, recorder, &me, self.recorder_args())?;
+            children.push(
+                self.announced("recorder", command)
+                    .ready_line(RECORDER_ATTACHED, "attaching to the run"),
+            );
+        }
+        for &id in self.scenario.topology.agents() {
+            let label = format!("agent {id}");
+            let agent = (label.as_str(), Role::Round);
+            let command = self.command(&mut slots, agent, agent_bin, self.agent_args(id))?;
+            children.push(ChildSpec::new(label, command));
+        }
+        Ok(children)
+    }
+
+    /// Child `label` of this executable, whose progress lines move the bar instead of being
+    /// forwarded.
+    fn announced(&self, label: &str, command: Command) -> ChildSpec {
+        let console = self.console.clone();
+        let horizon = (self.scenario.spec.big_t, self.scenario.spec.t0);
+        ChildSpec::new(label, command).stdout_hook(move |line| {
+            let progress = line.starts_with(PROGRESS);
+            if progress {
+                console.progress(line, horizon.0, horizon.1);
             }
-            _ = async { tokio::time::sleep_until(kill_deadline.expect("guarded")).await }, if kill_deadline.is_some() => {
-                let _ = kill_tx.send(true);
-                kill_deadline = None;
-            }
-            _ = interrupt.recv(), if first_failure.is_none() => {
-                console.line("interrupted: stopping every process of the run");
-                first_failure = Some("interrupted".into());
-                let _ = kill_tx.send(true);
-            }
-            _ = terminate.recv(), if first_failure.is_none() => {
-                console.line("terminated: stopping every process of the run");
-                first_failure = Some("terminated".into());
-                let _ = kill_tx.send(true);
-            }
+            progress
+        })
+    }
+
+    /// Starts `children` in order and waits for every one to exit.
+    async fn supervise(&self, children: Vec<ChildSpec>) -> Result<()> {
+        let policy = StopPolicy {
+            grace: GRACE,
+            ask: None,
+        };
+        let output: Arc<dyn Output> = Arc::new(self.console.clone());
+        // Handlers first: a SIGINT or SIGTERM that arrives while the processes start must
+        // stop them, not end this process with the run left behind.
+        let mut supervisor = Supervisor::new(policy, output)?;
+        for child in children {
+            supervisor = supervisor.start(child).await.map_err(|e| self.failure(e))?;
+        }
+        tracing::info!(
+            run = self.run_id,
+            agents = self.scenario.topology.n(),
+            "launched coordinator and agents"
+        );
+        supervisor.wait().await.map_err(|e| self.failure(e))
+    }
+
+    /// The launcher's message for how the run ended.
+    fn failure(&self, e: SuperviseError) -> anyhow::Error {
+        match e {
+            SuperviseError::NotReady {
+                child,
+                awaited,
+                exit,
+            } => anyhow!("the {child} stopped before {awaited} ({exit})"),
+            SuperviseError::Failed { .. }
+            | SuperviseError::Interrupted
+            | SuperviseError::Terminated => anyhow!("run {} failed: {e}", self.run_id),
+            SuperviseError::Signals { .. } | SuperviseError::Spawn { .. } => e.into(),
         }
     }
-    match first_failure {
-        Some(f) => bail!("run {run_id} failed: {f}"),
-        None => Ok(()),
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::cli::{Cli, Command as Subcommand};
+    use clap::Parser;
+    use dptco_launch::Exit;
+    use std::os::unix::process::ExitStatusExt;
+
+    /// `coordinator launch` with `flags` after the scenario and output.
+    fn launch_args(flags: &[&str]) -> LaunchArgs {
+        let scenario = concat!(env!("CARGO_MANIFEST_DIR"), "/../scenarios/paper-example1");
+        let mut argv = vec![
+            "coordinator",
+            "launch",
+            "--scenario",
+            scenario,
+            "--out",
+            "o",
+        ];
+        argv.extend(flags);
+        match Cli::try_parse_from(argv).unwrap().command {
+            Subcommand::Launch(args) => args,
+            other => panic!("parsed as {other:?}"),
+        }
+    }
+
+    fn scenario_of(args: &LaunchArgs) -> Scenario {
+        Scenario::load(&args.scenario.scenario, &args.scenario.overrides()).unwrap()
+    }
+
+    fn launch<'a>(
+        args: &'a LaunchArgs,
+        scenario: &'a Scenario,
+        network: Option<&'a NetworkRun>,
+    ) -> Launch<'a> {
+        Launch {
+            args,
+            scenario,
+            run_id: "r1",
+            log_format: LogFormat::Text,
+            network,
+            console: Console::new(true, 1, false),
+        }
+    }
+
+    fn strings(args: Vec<OsString>) -> Vec<String> {
+        let text = args.into_iter().map(|a| a.into_string().unwrap());
+        text.collect()
+    }
+
+    /// The value after `flag`, if `flag` is there.
+    fn value_of<'a>(args: &'a [String], flag: &str) -> Option<&'a str> {
+        let at = args.iter().position(|a| a == flag)?;
+        args.get(at + 1).map(String::as_str)
+    }
+
+    #[test]
+    fn children_get_the_run_the_output_and_their_own_flags() {
+        let args = launch_args(&["--protocol", "per-stage", "--test-stage-delay-us", "7"]);
+        let scenario = scenario_of(&args);
+        let launch = launch(&args, &scenario, None);
+        let coordinator = strings(launch.coordinator_args());
+        assert_eq!(coordinator[0], "run");
+        assert_eq!(value_of(&coordinator, "--run"), Some("r1"));
+        assert_eq!(value_of(&coordinator, "--out"), Some("o"));
+        assert_eq!(value_of(&coordinator, "--protocol"), Some("per-stage"));
+        assert_eq!(value_of(&coordinator, "--listen"), None);
+        let agent = strings(launch.agent_args(4));
+        assert_eq!(value_of(&agent, "--id"), Some("4"));
+        assert_eq!(value_of(&agent, "--test-stage-delay-us"), Some("7"));
+        // The coordinator decides the protocol; an agent follows its ticks.
+        assert_eq!(value_of(&agent, "--protocol"), None);
+        assert_eq!(value_of(&agent, "--connect"), None);
+        let recorder = strings(launch.recorder_args());
+        assert_eq!(recorder[0], "record");
+        assert_eq!(value_of(&recorder, "--run"), Some("r1"));
+    }
+
+    #[test]
+    fn over_zenoh_the_coordinator_listens_where_the_agents_connect() {
+        let args = launch_args(&["--transport", "zenoh"]);
+        let scenario = scenario_of(&args);
+        let network = NetworkRun {
+            listen: "tcp/0.0.0.0:7447".into(),
+            connect: "tcp/127.0.0.1:7447".into(),
+            key_env: None,
+        };
+        let launch = launch(&args, &scenario, Some(&network));
+        let coordinator = strings(launch.coordinator_args());
+        assert_eq!(value_of(&coordinator, "--listen"), Some("tcp/0.0.0.0:7447"));
+        assert_eq!(value_of(&coordinator, "--transport"), Some("zenoh"));
+        let agent = strings(launch.agent_args(0));
+        assert_eq!(value_of(&agent, "--connect"), Some("tcp/127.0.0.1:7447"));
+    }
+
+    #[test]
+    fn the_children_start_coordinator_first_then_recorder_then_agents() {
+        let args = launch_args(&["--record"]);
+        let scenario = scenario_of(&args);
+        let placed = Placed {
+            placement: Placement::Scheduler,
+            cpus: vec![],
+            record: PlacementRecord {
+                requested: "scheduler".into(),
+                resolved: "scheduler".into(),
+                probe_same_core_us: None,
+                probe_cross_core_us: None,
+            },
+        };
+        let children = launch(&args, &scenario, None)
+            .children(&placed, Path::new("/bin/true"))
+            .unwrap();
+        let labels: Vec<&str> = children.iter().map(ChildSpec::label).collect();
+        let mut expected = vec!["coordinator".to_owned(), "recorder".to_owned()];
+        expected.extend(
+            scenario
+                .topology
+                .agents()
+                .iter()
+                .map(|id| format!("agent {id}")),
+        );
+        assert_eq!(labels, expected);
+    }
+
+    #[test]
+    fn outcomes_read_as_the_launcher_has_always_said_them() {
+        let args = launch_args(&[]);
+        let scenario = scenario_of(&args);
+        let launch = launch(&args, &scenario, None);
+        let exit = || Exit::Status(std::process::ExitStatus::from_raw(2 << 8));
+        let failed = SuperviseError::Failed {
+            child: "agent 4".into(),
+            exit: exit(),
+        };
+        assert_eq!(
+            launch.failure(failed).to_string(),
+            "run r1 failed: agent 4 failed (exit status: 2)"
+        );
+        let interrupted = launch.failure(SuperviseError::Interrupted);
+        assert_eq!(interrupted.to_string(), "run r1 failed: interrupted");
+        let not_ready = SuperviseError::NotReady {
+            child: "coordinator".into(),
+            awaited: "creating the run's services".into(),
+            exit: exit(),
+        };
+        assert_eq!(
+            launch.failure(not_ready).to_string(),
+            "the coordinator stopped before creating the run's services (exit status: 2)"
+        );
     }
 }
