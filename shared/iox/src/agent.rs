@@ -10,7 +10,7 @@ use crate::names::{agent_node_name, iceoryx_config, Svc, COORDINATOR_NODE_NAME, 
 use crate::ports::{Reader, Writer};
 use crate::services::WakeService;
 use crate::services::{
-    create_node, Access, EstimateSubscriber, HeldServices, RunServices, ESTIMATE_BUFFER,
+    create_node, Access, EstimateSubscriber, HeldServices, KeyService, RunServices, ESTIMATE_BUFFER,
 };
 use crate::wait::{liveness_and_pids, wait_on_any, Liveness};
 use dptco_os::process::exists as process_exists;
@@ -81,6 +81,79 @@ struct KeyPort {
     service: String,
     subscriber: Subscriber<Svc, PublicKey, ()>,
     key: Option<[u8; KEY_LEN]>,
+}
+
+/// An agent's key-exchange ports (masked mode): the publisher on its own key service and a
+/// subscriber on each neighbour's, with the services (its own first); none without the
+/// exchange.
+struct KeyLinks {
+    publisher: Option<(String, Publisher<Svc, PublicKey, ()>)>,
+    ports: Vec<KeyPort>,
+    services: Vec<KeyService>,
+}
+
+impl KeyLinks {
+    /// The ports of agent `agent`, which reads `read`, if the run has a key exchange.
+    fn open(
+        services: &RunServices<'_>,
+        agent: usize,
+        read: &[usize],
+        key_exchange: bool,
+    ) -> Result<Self, IpcError> {
+        let mut keys = KeyLinks {
+            publisher: None,
+            ports: Vec::new(),
+            services: Vec::new(),
+        };
+        if !key_exchange {
+            return Ok(keys);
+        }
+        let service = services.key(agent)?;
+        keys.publisher = Some((service.name.clone(), service.publisher()?));
+        keys.services.push(service);
+        for &j in read {
+            let service = services.key(j)?;
+            keys.ports.push(KeyPort {
+                agent: j,
+                service: service.name.clone(),
+                subscriber: service.subscriber()?,
+                key: None,
+            });
+            keys.services.push(service);
+        }
+        Ok(keys)
+    }
+}
+
+/// An agent's wake-up ports: the listener on its own wake-up service and a notifier on the
+/// service of each agent that reads it, with the services (its own first).
+struct WakeLinks {
+    own: (String, Listener<Svc>),
+    readers: Vec<(String, Notifier<Svc>)>,
+    services: Vec<WakeService>,
+}
+
+impl WakeLinks {
+    /// The ports of agent `agent` in run `cfg`.
+    fn open(services: &RunServices<'_>, cfg: &RunConfig, agent: usize) -> Result<Self, IpcError> {
+        let readers: Vec<usize> = (0..cfg.n_agents)
+            .filter(|&r| cfg.neighbours[r].contains(&agent))
+            .collect();
+        let wakes: Vec<WakeService> = std::iter::once(&agent)
+            .chain(&readers)
+            .map(|&i| services.wake(i))
+            .collect::<Result<_, _>>()?;
+        let own = (wakes[0].name.clone(), wakes[0].listener()?);
+        let readers = wakes[1..]
+            .iter()
+            .map(|w| Ok((w.name.clone(), w.notifier()?)))
+            .collect::<Result<Vec<_>, IpcError>>()?;
+        Ok(WakeLinks {
+            own,
+            readers,
+            services: wakes,
+        })
+    }
 }
 
 /// An agent's end of a run: its estimate publisher, its neighbours' subscribers and the clock.
@@ -155,40 +228,8 @@ impl AgentLink {
             .chain(read)
             .map(|&j| services.estimate(j))
             .collect::<Result<Vec<_>, _>>()?;
-
-        let mut key_services = Vec::new();
-        let mut key_publisher = None;
-        let mut key_ports = Vec::new();
-        if options.key_exchange {
-            let service = services.key(agent)?;
-            key_publisher = Some((service.name.clone(), service.publisher()?));
-            key_services.push(service);
-            for &j in read {
-                let service = services.key(j)?;
-                key_ports.push(KeyPort {
-                    agent: j,
-                    service: service.name.clone(),
-                    subscriber: service.subscriber()?,
-                    key: None,
-                });
-                key_services.push(service);
-            }
-        }
-
-        // Its own wake-up service first, then those of the agents that read it.
-        let readers: Vec<usize> = (0..cfg.n_agents)
-            .filter(|&r| cfg.neighbours[r].contains(&agent))
-            .collect();
-        let wakes: Vec<WakeService> = std::iter::once(&agent)
-            .chain(&readers)
-            .map(|&i| services.wake(i))
-            .collect::<Result<_, _>>()?;
-        let wake = (wakes[0].name.clone(), wakes[0].listener()?);
-        let reader_wakes = wakes[1..]
-            .iter()
-            .map(|w| Ok((w.name.clone(), w.notifier()?)))
-            .collect::<Result<Vec<_>, IpcError>>()?;
-
+        let keys = KeyLinks::open(&services, agent, read, options.key_exchange)?;
+        let wakes = WakeLinks::open(&services, cfg, agent)?;
         let estimate_publisher = estimates[0].estimate_publisher(cfg.dim)?;
         let mut neighbours = Vec::with_capacity(read.len());
         for (&j, service) in read.iter().zip(&estimates[1..]) {
@@ -198,7 +239,7 @@ impl AgentLink {
                 buffer: NeighbourBuffer::new(j, ESTIMATE_BUFFER),
             });
         }
-        let mut link = Self {
+        let link = Self {
             cfg: cfg.clone(),
             config,
             agent,
@@ -209,29 +250,35 @@ impl AgentLink {
             neighbours,
             clock: clock.reader()?,
             done: done.writer()?,
-            key_publisher,
-            key_ports,
+            key_publisher: keys.publisher,
+            key_ports: keys.ports,
             estimate_name: estimates[0].name.clone(),
-            wake,
-            reader_wakes,
+            wake: wakes.own,
+            reader_wakes: wakes.readers,
             notify_readers: false,
             pending_tick: None,
             neighbour_names: read.iter().map(|&j| agent_node_name(j)).collect(),
             neighbour_pids: vec![None; read.len()],
             dead_neighbour: None,
-            _services: HeldServices::new(clock, done, estimates, key_services, wakes),
+            _services: HeldServices::new(clock, done, estimates, keys.services, wakes.services),
             _node: node,
         };
-        link.send_done(DoneKind::Hello, Tag::START, Done::STATUS_OK, 0.0)?;
-        let tick = link.next_tick(deadline, "the start-up barrier")?;
+        link.pass_barrier(deadline)
+    }
+
+    /// Says hello and waits until `deadline` for the coordinator's start-up barrier (every
+    /// agent connected).
+    fn pass_barrier(mut self, deadline: Instant) -> Result<Self, IpcError> {
+        self.send_done(DoneKind::Hello, Tag::START, Done::STATUS_OK, 0.0)?;
+        let tick = self.next_tick(deadline, "the start-up barrier")?;
         match tick.kind() {
-            Some(TickKind::Connected) => Ok(link),
+            Some(TickKind::Connected) => Ok(self),
             Some(TickKind::Stop | TickKind::Abort) => Err(IpcError::Aborted {
-                run: link.cfg.run_id.clone(),
+                run: self.cfg.run_id.clone(),
                 k: tick.k,
             }),
             _ => Err(IpcError::BadSample {
-                service: link.clock.name().to_owned(),
+                service: self.clock.name().to_owned(),
                 reason: format!("expected the start-up barrier, got {tick:?}"),
             }),
         }

@@ -20,6 +20,10 @@ use iceoryx2::service::builder::publish_subscribe::Builder as PubSubBuilder;
 use iceoryx2::service::builder::Builder as ServiceBuilder;
 use iceoryx2::service::port_factory::event::PortFactory as EventService;
 use iceoryx2::service::port_factory::publish_subscribe::PortFactory as PubSubService;
+use iceoryx2::service::static_config::event::StaticConfig as EventConfig;
+use iceoryx2::service::static_config::messaging_pattern::MessagingPattern as Pattern;
+use iceoryx2::service::static_config::publish_subscribe::StaticConfig as PubSubConfig;
+use iceoryx2::service::static_config::StaticConfig;
 use std::fmt::Debug;
 use std::time::Duration;
 
@@ -168,16 +172,9 @@ impl Observer {
     }
 
     /// Opens one listed service and creates the reader port if its types are known.
-    fn open(
-        &mut self,
-        config: &iceoryx2::service::static_config::StaticConfig,
-    ) -> Result<(), IpcError> {
-        use iceoryx2::service::static_config::messaging_pattern::MessagingPattern as Pattern;
-        let name = config.name().as_str().to_owned();
-        let index = self.services.len();
-        let service = config.name();
+    fn open(&mut self, config: &StaticConfig) -> Result<(), IpcError> {
         let mut info = ServiceInfo {
-            name: name.clone(),
+            name: config.name().as_str().to_owned(),
             pattern: ServicePattern::Other(config.messaging_pattern().to_string()),
             header: None,
             user_header: None,
@@ -188,81 +185,72 @@ impl Observer {
             observed: false,
         };
         match config.messaging_pattern() {
-            Pattern::PublishSubscribe(ps) => {
-                let types = ps.message_type_details();
-                info.pattern = ServicePattern::PublishSubscribe;
-                info.header = Some(TypeInfo::of(&types.header));
-                info.user_header = Some(TypeInfo::of(&types.user_header));
-                let payload = TypeInfo::of(&types.payload);
-                info.max_writers = ps.max_publishers();
-                info.max_readers = ps.max_subscribers();
-                info.max_nodes = ps.max_nodes();
-                // SAFETY: `type_name` only returns the names the types were declared with.
-                let (tick, done, header, key) = unsafe {
-                    (
-                        <WireTick as ZeroCopySend>::type_name(),
-                        <Done as ZeroCopySend>::type_name(),
-                        <EstimateHeader as ZeroCopySend>::type_name(),
-                        <PublicKey as ZeroCopySend>::type_name(),
-                    )
-                };
-                let user = info.user_header.as_ref().map(|t| t.name.as_str());
-                let node = &self.node;
-                let feed = if !payload.slice && payload.name == tick {
-                    Some(Feed::Tick(observer_feed(node, service, &name, |b| {
-                        b.publish_subscribe::<WireTick>()
-                    })?))
-                } else if !payload.slice && payload.name == done {
-                    Some(Feed::Done(observer_feed(node, service, &name, |b| {
-                        b.publish_subscribe::<Done>()
-                    })?))
-                } else if payload.slice && user == Some(header) {
-                    Some(Feed::Estimate(observer_feed(node, service, &name, |b| {
-                        b.publish_subscribe::<[f64]>()
-                            .user_header::<EstimateHeader>()
-                    })?))
-                } else if !payload.slice && payload.name == key {
-                    Some(Feed::Key(observer_feed(node, service, &name, |b| {
-                        b.publish_subscribe::<PublicKey>()
-                    })?))
-                } else {
-                    None
-                };
-                info.payload = Some(payload);
-                if let Some(feed) = feed {
-                    info.observed = true;
-                    self.feeds.push(FeedPort {
-                        service: index,
-                        feed,
-                        listed: 0,
-                    });
-                }
-            }
-            Pattern::Event(ev) => {
-                info.pattern = ServicePattern::Event;
-                info.max_writers = ev.max_notifiers();
-                info.max_readers = ev.max_listeners();
-                info.max_nodes = ev.max_nodes();
-                let factory = self
-                    .node
-                    .service_builder(service)
-                    .event()
-                    .open()
-                    .map_err(|e| open_error(&name, e))?;
-                let listener = factory
-                    .listener_builder()
-                    .create()
-                    .map_err(|e| port_error(&name, "observer listener", e))?;
-                info.observed = true;
-                self.events.push(EventPort {
-                    service: index,
-                    factory,
-                    listener,
-                });
-            }
+            Pattern::PublishSubscribe(ps) => self.open_pubsub(config.name(), ps, &mut info)?,
+            Pattern::Event(ev) => self.open_event(config.name(), ev, &mut info)?,
             _ => (),
         }
         self.services.push(info);
+        Ok(())
+    }
+
+    /// Describes the pub/sub service `service` in `info` and, if it carries one of the wire
+    /// types, subscribes to it.
+    fn open_pubsub(
+        &mut self,
+        service: &ServiceName,
+        ps: &PubSubConfig,
+        info: &mut ServiceInfo,
+    ) -> Result<(), IpcError> {
+        let types = ps.message_type_details();
+        info.pattern = ServicePattern::PublishSubscribe;
+        info.header = Some(TypeInfo::of(&types.header));
+        info.user_header = Some(TypeInfo::of(&types.user_header));
+        let payload = TypeInfo::of(&types.payload);
+        info.max_writers = ps.max_publishers();
+        info.max_readers = ps.max_subscribers();
+        info.max_nodes = ps.max_nodes();
+        let user = info.user_header.as_ref();
+        let feed = wire_feed(&self.node, service, &info.name, &payload, user)?;
+        info.payload = Some(payload);
+        if let Some(feed) = feed {
+            info.observed = true;
+            self.feeds.push(FeedPort {
+                service: self.services.len(),
+                feed,
+                listed: 0,
+            });
+        }
+        Ok(())
+    }
+
+    /// Describes the event service `service` in `info` and listens to it.
+    fn open_event(
+        &mut self,
+        service: &ServiceName,
+        ev: &EventConfig,
+        info: &mut ServiceInfo,
+    ) -> Result<(), IpcError> {
+        info.pattern = ServicePattern::Event;
+        info.max_writers = ev.max_notifiers();
+        info.max_readers = ev.max_listeners();
+        info.max_nodes = ev.max_nodes();
+        let name = &info.name;
+        let factory = self
+            .node
+            .service_builder(service)
+            .event()
+            .open()
+            .map_err(|e| open_error(name, e))?;
+        let listener = factory
+            .listener_builder()
+            .create()
+            .map_err(|e| port_error(name, "observer listener", e))?;
+        info.observed = true;
+        self.events.push(EventPort {
+            service: self.services.len(),
+            factory,
+            listener,
+        });
         Ok(())
     }
 
@@ -432,6 +420,49 @@ impl Observer {
         })?;
         Ok(nodes)
     }
+}
+
+/// The observer's subscriber on `service` (named `name`) if its payload `payload` and user
+/// header `user` are those of a wire type: ticks, reports, estimates or keys; `None` for any
+/// other service.
+fn wire_feed(
+    node: &Node<Svc>,
+    service: &ServiceName,
+    name: &str,
+    payload: &TypeInfo,
+    user: Option<&TypeInfo>,
+) -> Result<Option<Feed>, IpcError> {
+    // SAFETY: `type_name` only returns the names the types were declared with.
+    let (tick, done, header, key) = unsafe {
+        (
+            <WireTick as ZeroCopySend>::type_name(),
+            <Done as ZeroCopySend>::type_name(),
+            <EstimateHeader as ZeroCopySend>::type_name(),
+            <PublicKey as ZeroCopySend>::type_name(),
+        )
+    };
+    let user = user.map(|t| t.name.as_str());
+    let feed = if !payload.slice && payload.name == tick {
+        Feed::Tick(observer_feed(node, service, name, |b| {
+            b.publish_subscribe::<WireTick>()
+        })?)
+    } else if !payload.slice && payload.name == done {
+        Feed::Done(observer_feed(node, service, name, |b| {
+            b.publish_subscribe::<Done>()
+        })?)
+    } else if payload.slice && user == Some(header) {
+        Feed::Estimate(observer_feed(node, service, name, |b| {
+            b.publish_subscribe::<[f64]>()
+                .user_header::<EstimateHeader>()
+        })?)
+    } else if !payload.slice && payload.name == key {
+        Feed::Key(observer_feed(node, service, name, |b| {
+            b.publish_subscribe::<PublicKey>()
+        })?)
+    } else {
+        return Ok(None);
+    };
+    Ok(Some(feed))
 }
 
 /// Opens `service` (named `name`, for errors) as the pub/sub service of the types `typed`
