@@ -42,6 +42,19 @@ struct Neighbour {
 }
 
 impl Neighbour {
+    /// Neighbour `j` of run `run`, nothing heard yet.
+    fn new(run: &str, j: usize) -> Self {
+        Neighbour {
+            agent: j,
+            buffer: NeighbourBuffer::new(j, KEPT_ESTIMATES),
+            arrived: VecDeque::new(),
+            heard: false,
+            alive_key: keys::agent_alive(run, j),
+            gone_since: None,
+            key: None,
+        }
+    }
+
     /// Moves the estimate tagged `want` into `out`, if it has arrived.
     fn take(&mut self, want: Tag, out: &mut Vec<f64>) -> bool {
         if self.buffer.take_kept(want, out) {
@@ -54,6 +67,31 @@ impl Neighbour {
         }
         false
     }
+}
+
+/// The subscriptions of an agent of run `run` that reads `read`, delivering into `inbox`: the
+/// coordinator's liveliness token and the clock, then for each neighbour its token, its
+/// estimates and (with the key exchange) its key.
+fn subscribe(
+    inbox: &Inbox,
+    session: &Session,
+    run: &str,
+    read: &[usize],
+    key_exchange: bool,
+) -> Result<Vec<Subscriber<()>>, ZenohError> {
+    let mut subscriptions = vec![
+        inbox.watch(session, &keys::coordinator_alive(run))?,
+        inbox.subscribe(session, &keys::clock(run), Feed::Clock)?,
+    ];
+    for (p, &j) in read.iter().enumerate() {
+        subscriptions.push(inbox.watch(session, &keys::agent_alive(run, j))?);
+        subscriptions.push(inbox.subscribe(session, &keys::varpi(run, j), Feed::Estimate(p))?);
+        if key_exchange {
+            let key = keys::public_key(run, j);
+            subscriptions.push(inbox.subscribe(session, &key, Feed::Key(p))?);
+        }
+    }
+    Ok(subscriptions)
 }
 
 /// Where the agent is in the start-up.
@@ -117,25 +155,7 @@ impl ZenohAgent {
         })?;
         let inbox = Inbox::new();
         let read = &cfg.neighbours[agent];
-        let mut subscriptions = vec![
-            inbox.watch(&session, &keys::coordinator_alive(run))?,
-            inbox.subscribe(&session, &keys::clock(run), Feed::Clock)?,
-        ];
-        for (p, &j) in read.iter().enumerate() {
-            subscriptions.push(inbox.watch(&session, &keys::agent_alive(run, j))?);
-            subscriptions.push(inbox.subscribe(
-                &session,
-                &keys::varpi(run, j),
-                Feed::Estimate(p),
-            )?);
-            if link.key_exchange {
-                subscriptions.push(inbox.subscribe(
-                    &session,
-                    &keys::public_key(run, j),
-                    Feed::Key(p),
-                )?);
-            }
-        }
+        let subscriptions = subscribe(&inbox, &session, run, read, link.key_exchange)?;
         let token_key = keys::agent_alive(run, agent);
         let token = session
             .liveliness()
@@ -158,18 +178,7 @@ impl ZenohAgent {
             coordinator_alive: keys::coordinator_alive(run),
             inbox,
             ticks: VecDeque::new(),
-            neighbours: read
-                .iter()
-                .map(|&j| Neighbour {
-                    agent: j,
-                    buffer: NeighbourBuffer::new(j, KEPT_ESTIMATES),
-                    arrived: VecDeque::new(),
-                    heard: false,
-                    alive_key: keys::agent_alive(run, j),
-                    gone_since: None,
-                    key: None,
-                })
-                .collect(),
+            neighbours: read.iter().map(|&j| Neighbour::new(run, j)).collect(),
             done,
             estimates,
             keys: key_outlet,
