@@ -17,7 +17,7 @@
 //! scales its samples the same way.
 
 use crate::data_file::{DataFileError, Table};
-use crate::scenario::ScenarioError;
+use crate::scenario::error::ScenarioError;
 use dptco_engine::data_fit::DataFit;
 use dptco_engine::objective::Objective;
 use nalgebra::DMatrix;

@@ -8,7 +8,7 @@
 //!
 //! The records hold exactly what travels on the wire (clock ticks, done reports, estimates and,
 //! in the masked privacy mode, public keys), nothing else: observers of a run's traffic read
-//! these files ([`dptco_privacy::attack`]).
+//! these files (`dptco_privacy::attack`).
 
 use dptco_wire::message::WireMessage;
 use serde::{Deserialize, Serialize};
