@@ -11,7 +11,7 @@ use anyhow::{Context, Result};
 use dptco_cli::transport::TransportKind;
 use dptco_engine::clock::Tick;
 use dptco_formats::clock_log::{self, PaceRecord};
-use dptco_formats::output::{self, RunRecord};
+use dptco_formats::output::{self, RunMode, RunRecord};
 use dptco_formats::scenario::Scenario;
 use dptco_iox::Iceoryx2;
 use dptco_protocol::drive::{self, ClockOutcome, ClockPlan};
@@ -102,7 +102,7 @@ pub fn run(args: &RunArgs) -> Result<()> {
     };
     let mut record = RunRecord::new(
         &scenario,
-        "processes",
+        RunMode::Processes,
         outcome.ticks,
         outcome.rounds,
         outcome.wall_seconds,
@@ -130,14 +130,11 @@ pub fn run(args: &RunArgs) -> Result<()> {
             "real-time pace"
         );
     }
-    record.transport = Some(
-        match args.transport.transport {
-            TransportKind::Iceoryx2 => "iceoryx2",
-            TransportKind::Zenoh => "zenoh",
-        }
-        .to_owned(),
-    );
-    record.protocol = Some(protocol.name().to_owned());
+    record.transport = Some(match args.transport.transport {
+        TransportKind::Iceoryx2 => output::TransportKind::Iceoryx2,
+        TransportKind::Zenoh => output::TransportKind::Zenoh,
+    });
+    record.protocol = Some(protocol);
     output::write_summary(&args.out, &record)?;
     match outcome.failure {
         Some(f) => anyhow::bail!(

@@ -182,8 +182,8 @@ impl Placed {
             placement: resolved,
             cpus,
             record: PlacementRecord {
-                requested: requested.name().to_owned(),
-                resolved: resolved.name().to_owned(),
+                requested,
+                resolved,
                 probe_same_core_us: probe.map(|p| p.same_core_us),
                 probe_cross_core_us: probe.map(|p| p.cross_core_us),
             },

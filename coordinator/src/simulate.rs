@@ -6,7 +6,7 @@
 use crate::cli::SimulateArgs;
 use anyhow::{Context, Result};
 use dptco_formats::clock_log;
-use dptco_formats::output::{self, AgentOutcome, RunRecord, TrajectoryWriter};
+use dptco_formats::output::{self, AgentOutcome, RunMode, RunRecord, TrajectoryWriter};
 use dptco_formats::scenario::Scenario;
 use dptco_privacy::masks::KeyPair;
 use dptco_protocol::simulate;
@@ -97,7 +97,7 @@ pub fn run(args: &SimulateArgs) -> Result<()> {
     let failure = sim.failure.clone();
     let mut record = RunRecord::new(
         &scenario,
-        "in-process",
+        RunMode::InProcess,
         sim.ticks,
         sim.rounds,
         wall_seconds,

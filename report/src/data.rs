@@ -7,7 +7,7 @@
 
 use crate::error::ReportError;
 use dptco_formats::output::{self, AgentOutcome, RunRecord, Summary, Trajectory};
-use dptco_formats::scenario::{PrivateSpec, Scenario};
+use dptco_formats::scenario::{EndPolicy, PrivateSpec, Scenario};
 use std::path::{Path, PathBuf};
 
 /// A finished (or stopped) run with everything the figures and the report need.
@@ -60,7 +60,7 @@ impl RunData {
     /// The hold phase `(t_end, hold_until)` of a run with `end.policy = "hold"`.
     pub fn hold_phase(&self) -> Option<(f64, f64)> {
         let r = &self.summary.run;
-        (r.end_policy == "hold")
+        (r.end_policy == EndPolicy::Hold)
             .then_some(r.hold_until)
             .flatten()
             .map(|until| (r.t_end, until))

@@ -199,7 +199,7 @@ pub fn adaptive(run: &RunData) -> Option<AdaptiveSeries> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use dptco_formats::output::{AgentOutcome, RunRecord};
+    use dptco_formats::output::{AgentOutcome, RunMode, RunRecord};
     use dptco_formats::scenario::{Overrides, PrivateSpec, Scenario};
     use std::path::Path;
 
@@ -238,7 +238,7 @@ mod tests {
                 .zip(trajectories)
                 .map(|(p, t)| AgentOutcome::from_trajectory(p.id, t).unwrap())
                 .collect();
-            let record = RunRecord::new(&scenario, "in-process", 0, 0, 0.0, None);
+            let record = RunRecord::new(&scenario, RunMode::InProcess, 0, 0, 0.0, None);
             dptco_plan::judge::summarize(&scenario, &privates, &outcomes, record).unwrap()
         };
         // z* depends only on the objectives (and the solver's start, the mean varpi_i(t0)).

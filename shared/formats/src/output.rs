@@ -10,11 +10,13 @@
 //!
 //! Every error is an [`OutputError`]; those about a file name it.
 
-use crate::scenario::{PublicSpec, Scenario};
+use crate::scenario::{EndPolicy, PublicSpec, Scenario};
 use dptco_engine::engine::Row;
 use dptco_os::append_file::AppendFile;
 pub use dptco_os::append_file::{trim_zero_tail, whole_lines, AppendError};
+use dptco_os::placement::Placement;
 use dptco_wire::failure::Failure;
+use dptco_wire::protocol::Protocol;
 use serde::{Deserialize, Serialize};
 use std::io::Write;
 use std::path::{Path, PathBuf};
@@ -402,7 +404,7 @@ pub struct RunRecord {
     /// Scenario name.
     pub scenario: String,
     /// `"in-process"` or `"processes"`.
-    pub mode: String,
+    pub mode: RunMode,
     /// Number of agents.
     pub agents: usize,
     /// Topology name.
@@ -448,11 +450,11 @@ pub struct RunRecord {
     pub scenario_spec: Option<PublicSpec>,
     /// The transport between the processes (`"iceoryx2"` or `"zenoh"`; absent in-process).
     #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub transport: Option<String>,
+    pub transport: Option<TransportKind>,
     /// The round protocol of a multi-process run (`"per-tick"` or `"per-stage"`; absent
     /// in-process, where the simulator drives stage by stage).
     #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub protocol: Option<String>,
+    pub protocol: Option<Protocol>,
     /// Ids of the agents whose private files were not where the summary was made: the
     /// centralised fields (`z_star`, errors) are then left out.
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
@@ -460,9 +462,9 @@ pub struct RunRecord {
     /// A run paced in real time: how it kept real time (absent at full speed).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub pace: Option<crate::clock_log::PaceRecord>,
-    /// `end.policy` of the run: `"stop"` or `"hold"`.
-    #[serde(default = "stop_policy")]
-    pub end_policy: String,
+    /// `end.policy` of the run: `"stop"` (also when a summary has none) or `"hold"`.
+    #[serde(default)]
+    pub end_policy: EndPolicy,
     /// `hold`: the time the run holds until (`t_end` is where the generator stopped).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub hold_until: Option<f64>,
@@ -481,9 +483,11 @@ pub struct RunRecord {
 #[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
 pub struct PlacementRecord {
     /// `--placement` as given (`auto`, `one-core`, `spread`, `scheduler`).
-    pub requested: String,
+    #[serde(with = "placement_name")]
+    pub requested: Placement,
     /// The placement the processes got.
-    pub resolved: String,
+    #[serde(with = "placement_name")]
+    pub resolved: Placement,
     /// Microseconds per wake-up between two threads on the run's first core (`null`: not
     /// measured).
     #[serde(default)]
@@ -493,15 +497,82 @@ pub struct PlacementRecord {
     pub probe_cross_core_us: Option<f64>,
 }
 
-fn stop_policy() -> String {
-    "stop".into()
+/// A [`Placement`] in `summary.json`: its name ([`Placement::name`], read back by its
+/// `FromStr`).
+mod placement_name {
+    use dptco_os::placement::Placement;
+    use serde::{de::Error as _, Deserialize, Deserializer, Serializer};
+
+    /// Writes the placement's name.
+    pub fn serialize<S: Serializer>(placement: &Placement, out: S) -> Result<S::Ok, S::Error> {
+        out.serialize_str(placement.name())
+    }
+
+    /// Reads a placement from its name; another name is an error that lists the names.
+    pub fn deserialize<'de, D: Deserializer<'de>>(input: D) -> Result<Placement, D::Error> {
+        let name = String::deserialize(input)?;
+        name.parse().map_err(D::Error::custom)
+    }
+}
+
+/// How a run's agents ran: `summary.json`'s `mode`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum RunMode {
+    /// Every agent in the one process of `coordinator simulate`.
+    InProcess,
+    /// One process per agent and a coordinator process (`coordinator run`, `launch`).
+    Processes,
+}
+
+impl RunMode {
+    /// The mode's name in `summary.json`.
+    pub fn name(self) -> &'static str {
+        match self {
+            RunMode::InProcess => "in-process",
+            RunMode::Processes => "processes",
+        }
+    }
+}
+
+impl std::fmt::Display for RunMode {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+/// The transport between a run's processes: `summary.json`'s `transport`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub enum TransportKind {
+    /// iceoryx2 shared memory, one host.
+    #[serde(rename = "iceoryx2")]
+    Iceoryx2,
+    /// zenoh over TCP, one host or several.
+    #[serde(rename = "zenoh")]
+    Zenoh,
+}
+
+impl TransportKind {
+    /// The transport's name in `summary.json` (and on the command line).
+    pub fn name(self) -> &'static str {
+        match self {
+            TransportKind::Iceoryx2 => "iceoryx2",
+            TransportKind::Zenoh => "zenoh",
+        }
+    }
+}
+
+impl std::fmt::Display for TransportKind {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
+    }
 }
 
 impl RunRecord {
     /// The record of a run of `scenario`.
     pub fn new(
         scenario: &Scenario,
-        mode: &str,
+        mode: RunMode,
         ticks: usize,
         rounds: usize,
         wall_seconds: f64,
@@ -515,7 +586,7 @@ impl RunRecord {
         });
         RunRecord {
             scenario: scenario.spec.name.clone(),
-            mode: mode.to_string(),
+            mode,
             agents: scenario.topology.n(),
             topology: scenario.topology.name().to_string(),
             lambda_2: spectrum.lambda_2,
@@ -541,7 +612,7 @@ impl RunRecord {
             protocol: None,
             private_files_missing: Vec::new(),
             pace: None,
-            end_policy: scenario.spec.end.policy.name().to_string(),
+            end_policy: scenario.spec.end.policy,
             hold_until: hold.and_then(|(until, _)| until),
             hold_ticks: hold.map(|(_, ticks)| ticks),
             placement: None,
