@@ -217,11 +217,60 @@ fn round_down(x: f64) -> f64 {
     }
 }
 
-/// The planner's inputs and the scenario's own schedule.
+/// The planner's inputs: the linearisation at `z*`, the initial error on it and its spectrum.
 struct Model {
     lin: Linearisation,
     x0: DVector<f64>,
     eigenvalues: Vec<nalgebra::Complex<f64>>,
+    /// The centralised optimum the generator is linearised at.
+    z: Vec<f64>,
+    /// Slowest rate and largest eigenvalue magnitude of the spectrum.
+    slowest_rate: f64,
+    fastest_magnitude: f64,
+}
+
+impl Model {
+    /// Solves for `z*`, linearises the generator there (the topology's Laplacian, the
+    /// Hessians at `z*`) and reduces the files' initial error `(varpi - z*, p - p*)` onto it.
+    fn new(scenario: &Scenario, privates: &[PrivateSpec]) -> Result<Model, PlanError> {
+        let name = &scenario.spec.name;
+        let m = scenario.spec.dimension;
+        let n = privates.len();
+        let objectives: Vec<_> = privates.iter().map(|p| p.objective.clone()).collect();
+        let start: Vec<f64> = (0..m)
+            .map(|c| privates.iter().map(|p| p.generator.varpi0[c]).sum::<f64>() / n.max(1) as f64)
+            .collect();
+        let opt = solver::solve(&objectives, &start).ok_or_else(|| PlanError::Solver {
+            scenario: name.clone(),
+        })?;
+        let z = opt.z.clone();
+        let planner_error = |reason| PlanError::Planner {
+            scenario: name.clone(),
+            reason,
+        };
+        let hessians: Vec<_> = objectives.iter().map(|f| f.hessian(&z)).collect();
+        let lin =
+            Linearisation::new(&scenario.topology.laplacian(), &hessians).map_err(planner_error)?;
+        let mut varpi_err = Vec::new();
+        let mut p_err = Vec::new();
+        let mut grad = vec![0.0; m];
+        for (p, f) in privates.iter().zip(&objectives) {
+            f.gradient(&z, &mut grad);
+            varpi_err.push((0..m).map(|c| p.generator.varpi0[c] - z[c]).collect());
+            // p_i* = -grad f_i(z*).
+            p_err.push((0..m).map(|c| p.generator.p0[c] + grad[c]).collect());
+        }
+        let x0 = lin.reduce(&varpi_err, &p_err);
+        let spectrum = lin.spectrum().map_err(planner_error)?;
+        Ok(Model {
+            x0,
+            eigenvalues: spectrum.eigenvalues,
+            lin,
+            z,
+            slowest_rate: spectrum.slowest_rate,
+            fastest_magnitude: spectrum.fastest_magnitude,
+        })
+    }
 }
 
 /// Plan a scenario: the prediction, and a recommendation for `target` (or, when the prediction
@@ -231,41 +280,7 @@ pub fn plan(
     privates: &[PrivateSpec],
     target: Option<f64>,
 ) -> Result<Plan, PlanError> {
-    let name = scenario.spec.name.clone();
-    let m = scenario.spec.dimension;
-    let n = privates.len();
-    let objectives: Vec<_> = privates.iter().map(|p| p.objective.clone()).collect();
-    let start: Vec<f64> = (0..m)
-        .map(|c| privates.iter().map(|p| p.generator.varpi0[c]).sum::<f64>() / n.max(1) as f64)
-        .collect();
-    let opt = solver::solve(&objectives, &start).ok_or_else(|| PlanError::Solver {
-        scenario: name.clone(),
-    })?;
-    let z = opt.z.clone();
-    let planner_error = |reason| PlanError::Planner {
-        scenario: name.clone(),
-        reason,
-    };
-    let hessians: Vec<_> = objectives.iter().map(|f| f.hessian(&z)).collect();
-    let lin =
-        Linearisation::new(&scenario.topology.laplacian(), &hessians).map_err(planner_error)?;
-    let mut varpi_err = Vec::new();
-    let mut p_err = Vec::new();
-    let mut grad = vec![0.0; m];
-    for (p, f) in privates.iter().zip(&objectives) {
-        f.gradient(&z, &mut grad);
-        varpi_err.push((0..m).map(|c| p.generator.varpi0[c] - z[c]).collect());
-        // p_i* = -grad f_i(z*).
-        p_err.push((0..m).map(|c| p.generator.p0[c] + grad[c]).collect());
-    }
-    let x0 = lin.reduce(&varpi_err, &p_err);
-    let spectrum = lin.spectrum().map_err(planner_error)?;
-    let model = Model {
-        x0,
-        eigenvalues: spectrum.eigenvalues.clone(),
-        lin,
-    };
-
+    let model = Model::new(scenario, privates)?;
     let schedule = &scenario.spec.schedule;
     let (clock, t_end) = (scenario.clock(), scenario.t_end());
     let s_end = clock.s_of_t(t_end);
@@ -275,86 +290,22 @@ pub fn plan(
     let stable_step = planner::stable_step(schedule.scheme, &model.eigenvalues);
     let checked = stability::step_stability(scenario, privates);
     let checked_step = checked.bound / checked.extent();
-    let constants = conditions::generator_constants(scenario, privates, &z);
+    let constants = conditions::generator_constants(scenario, privates, &model.z);
     let c_star = constants.c_star;
-    let par = |g: GainFn| par_alpha_constant(scenario, g, c_star);
-
     let goal = target.or((predicted_error > WARN_ABOVE).then_some(WARN_GOAL));
     let recommendation = goal.map(|goal| {
         let cap = stable_step.min(checked_step);
-        let (h, _) = planner::best_step(schedule.scheme, &model.eigenvalues, cap);
-        let h = round_down(h);
-        let choice = |unit: GainFn, s_needed: f64| {
-            let s1 = NaturalClock {
-                alpha: unit,
-                horizon: scenario.horizon(),
-            }
-            .s_of_t(t_end);
-            let alpha = with_constant(unit, round_up(s_needed / s1));
-            GainChoice {
-                alpha,
-                par_alpha_constant: par(unit),
-            }
-        };
-        let reach = planner::steps_to_reach(
-            &model.lin,
-            schedule.scheme,
-            h,
-            &model.x0,
-            goal,
-            MAX_TICKS as u64,
-        );
-        let (ticks, s_needed) = match reach {
-            Some(k) => (k.max(1), k.max(1) as f64 * h),
-            None => (u64::MAX, f64::INFINITY),
-        };
-        // Only where the scenario's own step is stable and uniform in s.
-        let keep = schedule.spacing == Spacing::UniformS && schedule.max_step <= stable_step;
-        let same_step = keep
-            .then(|| {
-                planner::steps_to_reach(
-                    &model.lin,
-                    schedule.scheme,
-                    schedule.max_step,
-                    &model.x0,
-                    goal,
-                    MAX_TICKS as u64,
-                )
-            })
-            .flatten()
-            .map(|k| {
-                let k = k.max(1);
-                (
-                    choice(
-                        with_constant(scenario.spec.gains.alpha, 1.0),
-                        k as f64 * schedule.max_step,
-                    ),
-                    k,
-                )
-            });
-        Recommendation {
-            target: goal,
-            max_step: h,
-            ticks,
-            rounds: ticks.saturating_mul(stages),
-            s_end: s_needed,
-            families: families(scenario.spec.gains.alpha)
-                .into_iter()
-                .map(|unit| choice(unit, s_needed))
-                .collect(),
-            same_step,
-        }
+        recommend(scenario, &model, goal, cap, stable_step, c_star)
     });
-
     Ok(Plan {
-        scenario: name,
-        n,
-        m,
+        scenario: scenario.spec.name.clone(),
+        n: privates.len(),
+        m: scenario.spec.dimension,
         lambda: (constants.lambda_2, constants.lambda_n),
         initial_error: model.lin.varpi_error(&model.x0),
         initial_state_error: model.x0.norm(),
-        slowest_rate: spectrum.slowest_rate,
-        fastest_magnitude: spectrum.fastest_magnitude,
+        slowest_rate: model.slowest_rate,
+        fastest_magnitude: model.fastest_magnitude,
         scheme: schedule.scheme,
         stable_step,
         checked_step,
@@ -365,12 +316,91 @@ pub fn plan(
         rounds: ticks * stages,
         largest_step: Schedule::largest_step(&clock, t_end, schedule.max_step, schedule.spacing),
         predicted_error,
-        rate_bound: model.x0.norm() * (-spectrum.slowest_rate * s_end).exp(),
+        rate_bound: model.x0.norm() * (-model.slowest_rate * s_end).exp(),
         c_star,
-        par_alpha_constant: par(with_constant(scenario.spec.gains.alpha, 1.0)),
+        par_alpha_constant: par_alpha_constant(
+            scenario,
+            with_constant(scenario.spec.gains.alpha, 1.0),
+            c_star,
+        ),
         recommendation,
-        z_star: z,
+        z_star: model.z,
     })
+}
+
+/// What reaches `goal`: the step within `cap` that decays fastest per tick (rounded down),
+/// the fewest ticks of it, every family's constant for the `s_end` they need, and the
+/// scenario's own family with its own `max_step` where that step is stable (`stable_step`)
+/// and uniform in `s`.
+fn recommend(
+    scenario: &Scenario,
+    model: &Model,
+    goal: f64,
+    cap: f64,
+    stable_step: f64,
+    c_star: f64,
+) -> Recommendation {
+    let schedule = &scenario.spec.schedule;
+    let (h, _) = planner::best_step(schedule.scheme, &model.eigenvalues, cap);
+    let h = round_down(h);
+    let reach = planner::steps_to_reach(
+        &model.lin,
+        schedule.scheme,
+        h,
+        &model.x0,
+        goal,
+        MAX_TICKS as u64,
+    );
+    let (ticks, s_needed) = match reach {
+        Some(k) => (k.max(1), k.max(1) as f64 * h),
+        None => (u64::MAX, f64::INFINITY),
+    };
+    // Only where the scenario's own step is stable and uniform in s.
+    let keep = schedule.spacing == Spacing::UniformS && schedule.max_step <= stable_step;
+    let same_step = keep
+        .then(|| {
+            planner::steps_to_reach(
+                &model.lin,
+                schedule.scheme,
+                schedule.max_step,
+                &model.x0,
+                goal,
+                MAX_TICKS as u64,
+            )
+        })
+        .flatten()
+        .map(|k| {
+            let k = k.max(1);
+            let unit = with_constant(scenario.spec.gains.alpha, 1.0);
+            let s_needed = k as f64 * schedule.max_step;
+            (gain_choice(scenario, unit, s_needed, c_star), k)
+        });
+    Recommendation {
+        target: goal,
+        max_step: h,
+        ticks,
+        rounds: ticks.saturating_mul(schedule.scheme.stages() as u64),
+        s_end: s_needed,
+        families: families(scenario.spec.gains.alpha)
+            .into_iter()
+            .map(|unit| gain_choice(scenario, unit, s_needed, c_star))
+            .collect(),
+        same_step,
+    }
+}
+
+/// The family of `unit` (constant 1) with the constant (rounded up) whose natural clock
+/// reaches `s_needed` at `t_end`, and the constant eq. (par_alpha) asks of it.
+fn gain_choice(scenario: &Scenario, unit: GainFn, s_needed: f64, c_star: f64) -> GainChoice {
+    let s1 = NaturalClock {
+        alpha: unit,
+        horizon: scenario.horizon(),
+    }
+    .s_of_t(scenario.t_end());
+    GainChoice {
+        alpha: with_constant(unit, round_up(s_needed / s1)),
+        par_alpha_constant: par_alpha_constant(scenario, unit, c_star),
+    }
 }
 
 /// The predicted error at `t_end` with the scenario's own schedule.
@@ -459,6 +489,22 @@ impl Plan {
 
 impl fmt::Display for Plan {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        self.fmt_problem(f)?;
+        writeln!(f)?;
+        self.fmt_as_configured(f)?;
+        match &self.recommendation {
+            Some(r) => {
+                writeln!(f)?;
+                r.fmt_for_target(f)
+            }
+            None => Ok(()),
+        }
+    }
+}
+
+impl Plan {
+    /// The problem: its size, `z*`, the linearisation's spectrum and the stable steps.
+    fn fmt_problem(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         writeln!(
             f,
             "scenario {}: {} agents, dimension {}, lambda_2 = {:.4e}, lambda_N = {:.4e}",
@@ -479,7 +525,12 @@ impl fmt::Display for Plan {
             self.stable_step,
             self.checked_step
         )?;
-        writeln!(f)?;
+        Ok(())
+    }
+
+    /// The scenario as configured: its schedule, the initial and predicted errors, and the
+    /// constant eq. (par_alpha) asks of its gain.
+    fn fmt_as_configured(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         writeln!(
             f,
             "as configured: alpha = {}, t_end = {}, s_end = {:.4}, {} ticks, {} rounds, largest step {:.4e}",
@@ -509,42 +560,46 @@ impl fmt::Display for Plan {
             self.par_alpha_constant / constant(self.alpha),
             constant(self.alpha)
         )?;
-        if let Some(r) = &self.recommendation {
-            writeln!(f)?;
-            if r.ticks == u64::MAX {
-                return writeln!(
-                    f,
-                    "target {:e}: not reached within {MAX_TICKS} ticks of any stable step",
-                    r.target
-                );
-            }
+        Ok(())
+    }
+}
+
+impl Recommendation {
+    /// The recommendation for the target: the step, the ticks, and every family's constant.
+    fn fmt_for_target(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        if self.ticks == u64::MAX {
+            return writeln!(
+                f,
+                "target {:e}: not reached within {MAX_TICKS} ticks of any stable step",
+                self.target
+            );
+        }
+        writeln!(
+            f,
+            "target {:e} at t_end: max_step = {} (spacing uniform-s), s_end = {:.4}, {} ticks, {} rounds",
+            self.target, self.max_step, self.s_end, self.ticks, self.rounds
+        )?;
+        writeln!(
+            f,
+            "  {:<28} {:>12} {:>16} {:>12}",
+            "alpha", "constant", "par_alpha needs", "par/ours"
+        )?;
+        for c in &self.families {
             writeln!(
                 f,
-                "target {:e} at t_end: max_step = {} (spacing uniform-s), s_end = {:.4}, {} ticks, {} rounds",
-                r.target, r.max_step, r.s_end, r.ticks, r.rounds
+                "  {:<28} {:>12} {:>16.4e} {:>11.1}x",
+                c.alpha.describe(),
+                constant(c.alpha),
+                c.par_alpha_constant,
+                c.conservatism()
             )?;
+        }
+        if let Some((c, ticks)) = &self.same_step {
             writeln!(
                 f,
-                "  {:<28} {:>12} {:>16} {:>12}",
-                "alpha", "constant", "par_alpha needs", "par/ours"
+                "  with the scenario's max_step: alpha = {} ({ticks} ticks)",
+                c.alpha.describe()
             )?;
-            for c in &r.families {
-                writeln!(
-                    f,
-                    "  {:<28} {:>12} {:>16.4e} {:>11.1}x",
-                    c.alpha.describe(),
-                    constant(c.alpha),
-                    c.par_alpha_constant,
-                    c.conservatism()
-                )?;
-            }
-            if let Some((c, ticks)) = &r.same_step {
-                writeln!(
-                    f,
-                    "  with the scenario's max_step: alpha = {} ({ticks} ticks)",
-                    c.alpha.describe()
-                )?;
-            }
         }
         Ok(())
     }
