@@ -287,11 +287,8 @@ pub fn reconstruct(
     }
     let stages = scheme.stages();
     let steps = steps(rec);
-    let mut p = vec![0.0; m];
+    let mut unroll = Unroll::new(scheme, m, &neighbours, &tables, stand_in);
     let mut points = Vec::new();
-    let mut lap = vec![vec![0.0; m]; stages];
-    let mut slope = vec![vec![0.0; m]; stages];
-    let mut stage_p = vec![vec![0.0; m]; stages];
     let ticks = own.keys().map(|(k, _)| *k).max().unwrap_or(0);
     for k in 0..ticks {
         let Some(&h) = steps.get(&k) else { break };
@@ -300,16 +297,90 @@ pub fn reconstruct(
             .chain(std::iter::once(own.get(&(k + 1, 0))))
             .collect();
         let Some(values) = values else { break };
-        // The Laplacian term at every stage point, with stand-ins for the unseen neighbours.
-        for (st, lap_st) in lap.iter_mut().enumerate() {
+        unroll.tick(k, h, &values, &mut points);
+    }
+    Ok(Reconstruction {
+        target,
+        strategy,
+        missing,
+        points,
+    })
+}
+
+/// The algebra of [`reconstruct`], tick by tick: the target's neighbours as the observer sees
+/// them (with the stand-in for the unseen ones), the scheme, the multiplier `p` carried from
+/// tick to tick, and the stage quantities of the tick at hand.
+struct Unroll<'a> {
+    scheme: Scheme,
+    m: usize,
+    neighbours: &'a [(u32, f64)],
+    tables: &'a BTreeMap<u32, Table>,
+    stand_in: StandIn,
+    /// The target's multiplier `p` at the start of the tick.
+    p: Vec<f64>,
+    /// The Laplacian term at every stage point.
+    lap: Vec<Vec<f64>>,
+    /// The slope `d varpi / ds` at every stage point.
+    slope: Vec<Vec<f64>>,
+    /// `p` at every stage point.
+    stage_p: Vec<Vec<f64>>,
+}
+
+impl<'a> Unroll<'a> {
+    fn new(
+        scheme: Scheme,
+        m: usize,
+        neighbours: &'a [(u32, f64)],
+        tables: &'a BTreeMap<u32, Table>,
+        stand_in: StandIn,
+    ) -> Self {
+        let stages = scheme.stages();
+        Unroll {
+            scheme,
+            m,
+            neighbours,
+            tables,
+            stand_in,
+            p: vec![0.0; m],
+            lap: vec![vec![0.0; m]; stages],
+            slope: vec![vec![0.0; m]; stages],
+            stage_p: vec![vec![0.0; m]; stages],
+        }
+    }
+
+    /// Tick `k` of step `h`: `values` are the target's stage values and the next tick's
+    /// first; one gradient point per stage goes to `points`, and `p` moves to the next tick.
+    fn tick(&mut self, k: u64, h: f64, values: &[&Vec<f64>], points: &mut Vec<GradientPoint>) {
+        self.laplacian(k, values);
+        self.stage_multipliers(h);
+        self.slopes(h, values);
+        let m = self.m;
+        for (st, &varpi) in values.iter().take(self.scheme.stages()).enumerate() {
+            let grad = (0..m)
+                .map(|c| -self.slope[st][c] - self.lap[st][c] - self.stage_p[st][c])
+                .collect();
+            points.push(GradientPoint {
+                k,
+                stage: st as u32,
+                varpi: varpi.clone(),
+                grad,
+            });
+        }
+        self.advance(h);
+    }
+
+    /// The Laplacian term at every stage point, with stand-ins for the unseen neighbours.
+    fn laplacian(&mut self, k: u64, values: &[&Vec<f64>]) {
+        let (neighbours, tables, stand_in) = (self.neighbours, self.tables, self.stand_in);
+        for (st, lap_st) in self.lap.iter_mut().enumerate() {
             let vi = values[st];
             let seen: Vec<&Vec<f64>> = neighbours
                 .iter()
                 .filter_map(|(id, _)| tables.get(id).and_then(|t| t.get(&(k, st as u32))))
                 .collect();
-            for c in 0..m {
+            for c in 0..self.m {
                 let mut acc = 0.0;
-                for (id, w) in &neighbours {
+                for (id, w) in neighbours {
                     let vj = match tables.get(id).and_then(|t| t.get(&(k, st as u32))) {
                         Some(v) => v[c],
                         None => match stand_in {
@@ -325,24 +396,31 @@ pub fn reconstruct(
                 lap_st[c] = acc;
             }
         }
-        // p at every stage point, integrated with the scheme's weights.
-        for (st, p_st) in stage_p.iter_mut().enumerate() {
-            for c in 0..m {
+    }
+
+    /// `p` at every stage point, integrated with the scheme's weights.
+    fn stage_multipliers(&mut self, h: f64) {
+        for (st, p_st) in self.stage_p.iter_mut().enumerate() {
+            for c in 0..self.m {
                 let mut dp = 0.0;
-                for (l, lap_l) in lap.iter().enumerate().take(st) {
-                    dp += scheme.a(st, l) * lap_l[c];
+                for (l, lap_l) in self.lap.iter().enumerate().take(st) {
+                    dp += self.scheme.a(st, l) * lap_l[c];
                 }
-                p_st[c] = p[c] + h * dp;
+                p_st[c] = self.p[c] + h * dp;
             }
         }
-        // The slopes, from consecutive stage values.
+    }
+
+    /// The slopes, from consecutive stage values.
+    fn slopes(&mut self, h: f64, values: &[&Vec<f64>]) {
+        let (scheme, stages) = (self.scheme, self.scheme.stages());
         let v0 = values[0];
         for st in 0..stages {
             let last = st + 1 == stages;
             let next = values[st + 1];
-            for c in 0..m {
+            for c in 0..self.m {
                 let mut known = 0.0;
-                for (l, slope_l) in slope.iter().enumerate().take(st) {
+                for (l, slope_l) in self.slope.iter().enumerate().take(st) {
                     let w = if last {
                         scheme.b(l)
                     } else {
@@ -355,34 +433,21 @@ pub fn reconstruct(
                 } else {
                     scheme.a(st + 1, st)
                 };
-                slope[st][c] = ((next[c] - v0[c]) / h - known) / w;
+                self.slope[st][c] = ((next[c] - v0[c]) / h - known) / w;
             }
         }
-        for st in 0..stages {
-            let grad = (0..m)
-                .map(|c| -slope[st][c] - lap[st][c] - stage_p[st][c])
-                .collect();
-            points.push(GradientPoint {
-                k,
-                stage: st as u32,
-                varpi: values[st].clone(),
-                grad,
-            });
-        }
-        for (c, pc) in p.iter_mut().enumerate() {
+    }
+
+    /// `p` at the start of the next tick.
+    fn advance(&mut self, h: f64) {
+        for (c, pc) in self.p.iter_mut().enumerate() {
             let mut dp = 0.0;
-            for (l, lap_l) in lap.iter().enumerate() {
-                dp += scheme.b(l) * lap_l[c];
+            for (l, lap_l) in self.lap.iter().enumerate() {
+                dp += self.scheme.b(l) * lap_l[c];
             }
             *pc += h * dp;
         }
     }
-    Ok(Reconstruction {
-        target,
-        strategy,
-        missing,
-        points,
-    })
 }
 
 /// A fitted model `a ||z - b||^2` (gradient `2a (z - b)`).
