@@ -1,5 +1,6 @@
 //! The report's errors: [`ReportError`] for what stops a report, [`DrawError`] for a drawing
-//! backend's failure, [`NotApplicable`] for why a figure is skipped.
+//! backend's failure, [`NotApplicable`] for why a figure is skipped, [`OracleError`] for a
+//! scenario's scikit-learn file that cannot be shown.
 //!
 //! Every message about a file names it. Causes are quoted in the messages and deliberately
 //! not error `source`s, so that an error chain printed with `{:#}` does not repeat them.
@@ -97,3 +98,29 @@ where
 #[derive(Debug, Clone, PartialEq, Eq, Error)]
 #[error("{0}")]
 pub struct NotApplicable(pub String);
+
+/// Why a scenario's `scikit-learn.json` ([`crate::model::oracle`]) cannot be shown; the
+/// message names the file.
+#[derive(Debug, Error)]
+pub enum OracleError {
+    /// The file is not JSON.
+    #[error("{file}: {cause}")]
+    Json {
+        /// The file.
+        file: PathBuf,
+        /// The parser's error, with line and column.
+        cause: serde_json::Error,
+    },
+    /// The file has no `coef` array.
+    #[error("{file}: no `coef` array")]
+    NoCoefficients {
+        /// The file.
+        file: PathBuf,
+    },
+    /// An entry of `coef` is not a number.
+    #[error("{file}: a coefficient is not a number")]
+    NotANumber {
+        /// The file.
+        file: PathBuf,
+    },
+}

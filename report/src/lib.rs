@@ -22,7 +22,7 @@ pub mod series;
 pub mod table;
 
 pub use data::RunData;
-pub use error::{DrawError, NotApplicable, ReportError};
+pub use error::{DrawError, NotApplicable, OracleError, ReportError};
 pub use figures::{Kind, Outcome, Rendered};
 
 use std::path::{Path, PathBuf};

@@ -8,7 +8,7 @@
 //! Like every figure, this reads every private file: it is an after-run analysis.
 
 use crate::data::RunData;
-use crate::error::NotApplicable;
+use crate::error::{NotApplicable, OracleError};
 use crate::series::common_rows;
 use dptco_engine::objective::Objective;
 use std::path::PathBuf;
@@ -150,27 +150,36 @@ pub struct Oracle {
     pub coef: Vec<f64>,
 }
 
-/// The scenario's `scikit-learn.json`: `None` if it has none, `Err` with the reason if the file
-/// is not usable.
-pub fn oracle(run: &RunData) -> Option<Result<Oracle, String>> {
+/// The scenario's `scikit-learn.json`: `None` if it has none, `Err` naming the file if it is
+/// not usable.
+pub fn oracle(run: &RunData) -> Option<Result<Oracle, OracleError>> {
     let file = run.scenario.dir.join(ORACLE_FILE);
     let text = std::fs::read_to_string(&file).ok()?;
-    let parsed = || -> Result<Oracle, String> {
-        let v: serde_json::Value = serde_json::from_str(&text).map_err(|e| e.to_string())?;
-        let coef = v["coef"]
-            .as_array()
-            .ok_or("no `coef` array")?
-            .iter()
-            .map(|c| c.as_f64().ok_or("a coefficient is not a number"))
-            .collect::<Result<Vec<f64>, _>>()?;
-        Ok(Oracle {
-            file: file.clone(),
-            estimator: v["estimator"].as_str().unwrap_or("?").to_string(),
-            version: v["scikit_learn"].as_str().unwrap_or("?").to_string(),
-            coef,
-        })
+    Some(parse_oracle(file, &text))
+}
+
+/// The oracle in `text`, read from `file`.
+fn parse_oracle(file: PathBuf, text: &str) -> Result<Oracle, OracleError> {
+    let v: serde_json::Value = match serde_json::from_str(text) {
+        Ok(v) => v,
+        Err(cause) => return Err(OracleError::Json { file, cause }),
     };
-    Some(parsed().map_err(|e| format!("{}: {e}", file.display())))
+    let Some(coef) = v["coef"].as_array() else {
+        return Err(OracleError::NoCoefficients { file });
+    };
+    let Some(coef) = coef
+        .iter()
+        .map(|c| c.as_f64())
+        .collect::<Option<Vec<f64>>>()
+    else {
+        return Err(OracleError::NotANumber { file });
+    };
+    Ok(Oracle {
+        file,
+        estimator: v["estimator"].as_str().unwrap_or("?").to_string(),
+        version: v["scikit_learn"].as_str().unwrap_or("?").to_string(),
+        coef,
+    })
 }
 
 /// The names of the coordinates of `z`: the public `[features]` names and `intercept`, or
@@ -188,4 +197,45 @@ pub fn coordinate_names(run: &RunData) -> Vec<String> {
         names = (1..=m).map(|i| format!("z{i}")).collect();
     }
     names
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Each unusable oracle file gives its own error, whose message names the file.
+    #[test]
+    fn an_unusable_oracle_names_the_file_and_what_is_wrong() {
+        let file = PathBuf::from("s/scikit-learn.json");
+        let cases = [
+            ("{", "s/scikit-learn.json: EOF while parsing an object"),
+            (
+                "{\"estimator\": \"x\"}",
+                "s/scikit-learn.json: no `coef` array",
+            ),
+            (
+                "{\"coef\": [1.0, \"a\"]}",
+                "s/scikit-learn.json: a coefficient is not a number",
+            ),
+        ];
+        for (text, message) in cases {
+            let err = parse_oracle(file.clone(), text).unwrap_err();
+            assert!(err.to_string().starts_with(message), "{err}");
+        }
+        assert!(matches!(
+            parse_oracle(file.clone(), "[").unwrap_err(),
+            OracleError::Json { .. }
+        ));
+        let o = parse_oracle(
+            file.clone(),
+            "{\"coef\": [1.5, -2], \"estimator\": \"LogisticRegression\", \"scikit_learn\": \"1.5\"}",
+        )
+        .unwrap();
+        assert_eq!(o.coef, vec![1.5, -2.0]);
+        assert_eq!(
+            (o.estimator.as_str(), o.version.as_str()),
+            ("LogisticRegression", "1.5")
+        );
+        assert_eq!(o.file, file);
+    }
 }
