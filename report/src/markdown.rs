@@ -4,10 +4,13 @@
 
 use crate::axis::sci;
 use crate::data::RunData;
+use crate::error::OracleError;
 use crate::figures::Outcome;
+use crate::model::Oracle;
 use crate::table::{peak_u, vector};
 use dptco_engine::clock::Spacing;
 use dptco_engine::gains::GainFn;
+use dptco_formats::output::Summary;
 use std::fmt::Write;
 use std::path::Path;
 
@@ -24,8 +27,7 @@ fn gain(g: Option<GainFn>) -> String {
 
 /// The Markdown text of the report.
 pub fn markdown(run: &RunData, figures: &[Outcome]) -> String {
-    let s = &run.summary;
-    let r = &s.run;
+    let r = &run.summary.run;
     let spec = &run.scenario.spec;
     let mut md = String::new();
     let _ = writeln!(md, "# Run report: {}\n", r.scenario);
@@ -40,6 +42,20 @@ pub fn markdown(run: &RunData, figures: &[Outcome]) -> String {
         );
     }
 
+    run_facts(run, &mut md);
+    parameters(run, &mut md);
+    results(run, &mut md);
+    coefficients(run, &mut md);
+    design_conditions(&run.summary.warnings, &mut md);
+    figure_list(figures, &mut md);
+    md
+}
+
+/// `## Run`: what the run did (mode, topology, times, ticks, rounds, failure).
+fn run_facts(run: &RunData, md: &mut String) {
+    let s = &run.summary;
+    let r = &s.run;
+    let spec = &run.scenario.spec;
     let _ = writeln!(md, "## Run\n");
     let _ = writeln!(md, "| | |\n|---|---|");
     let _ = writeln!(md, "| mode | {} |", r.mode);
@@ -93,7 +109,11 @@ pub fn markdown(run: &RunData, figures: &[Outcome]) -> String {
         None => "none".into(),
     };
     let _ = writeln!(md, "| failure | {failure} |\n");
+}
 
+/// `## Scenario parameters`: the public parameters and the gain functions.
+fn parameters(run: &RunData, md: &mut String) {
+    let spec = &run.scenario.spec;
     let _ = writeln!(md, "## Scenario parameters\n");
     let _ = writeln!(md, "| parameter | value |\n|---|---|");
     let _ = writeln!(md, "| dimension m | {} |", spec.dimension);
@@ -134,7 +154,11 @@ pub fn markdown(run: &RunData, figures: &[Outcome]) -> String {
         sci(spec.tracking.rtol),
         sci(spec.tracking.atol)
     );
+}
 
+/// `## Results`: `z*`, the largest errors and each agent's final output.
+fn results(run: &RunData, md: &mut String) {
+    let s = &run.summary;
     let _ = writeln!(md, "## Results\n");
     let _ = writeln!(
         md,
@@ -160,22 +184,26 @@ pub fn markdown(run: &RunData, figures: &[Outcome]) -> String {
         );
     }
     let _ = writeln!(md);
+}
 
-    coefficients(run, &mut md);
-
+/// `## Design conditions`: the analysis's warnings.
+fn design_conditions(warnings: &[String], md: &mut String) {
     let _ = writeln!(md, "## Design conditions\n");
-    if s.warnings.is_empty() {
+    if warnings.is_empty() {
         let _ = writeln!(
             md,
             "No warning: the scenario meets the design conditions the analysis checks.\n"
         );
     } else {
-        for w in &s.warnings {
+        for w in warnings {
             let _ = writeln!(md, "- {w}");
         }
         let _ = writeln!(md);
     }
+}
 
+/// `## Figures`: every figure with its caption, or why it was not drawn.
+fn figure_list(figures: &[Outcome], md: &mut String) {
     let _ = writeln!(md, "## Figures\n");
     for f in figures {
         match f {
@@ -192,7 +220,6 @@ pub fn markdown(run: &RunData, figures: &[Outcome]) -> String {
             }
         }
     }
-    md
 }
 
 /// The final model's coefficients next to `z*` and scikit-learn's, for a data run.
@@ -201,9 +228,19 @@ fn coefficients(run: &RunData, md: &mut String) {
         return;
     }
     let s = &run.summary;
+    let consensus = consensus(s);
+    let oracle = crate::model::oracle(run);
+    let _ = writeln!(md, "## Coefficients\n");
+    let sk = oracle_intro(&oracle, s.z_star.len(), md);
+    let names = crate::model::coordinate_names(run);
+    coefficient_table(md, &names, &consensus, &s.z_star, sk);
+    relative_errors(md, &consensus, &s.z_star, sk);
+}
+
+/// The run's model: the mean of the agents' final `varpi_i`.
+fn consensus(s: &Summary) -> Vec<f64> {
     let n = s.per_agent.len().max(1) as f64;
-    let m = s.z_star.len();
-    let consensus: Vec<f64> = (0..m)
+    (0..s.z_star.len())
         .map(|c| {
             s.per_agent
                 .iter()
@@ -211,10 +248,17 @@ fn coefficients(run: &RunData, md: &mut String) {
                 .sum::<f64>()
                 / n
         })
-        .collect();
-    let oracle = crate::model::oracle(run);
-    let _ = writeln!(md, "## Coefficients\n");
-    let sk = match &oracle {
+        .collect()
+}
+
+/// The sentence before the table, naming scikit-learn's fit or why it is not shown; the fit's
+/// coefficients if they are shown (`m` of them).
+fn oracle_intro<'a>(
+    oracle: &'a Option<Result<Oracle, OracleError>>,
+    m: usize,
+    md: &mut String,
+) -> Option<&'a [f64]> {
+    match oracle {
         Some(Ok(o)) if o.coef.len() == m => {
             let _ = writeln!(
                 md,
@@ -226,7 +270,7 @@ fn coefficients(run: &RunData, md: &mut String) {
                 o.version,
                 file_name(&o.file)
             );
-            Some(&o.coef)
+            Some(o.coef.as_slice())
         }
         Some(Ok(o)) => {
             let _ = writeln!(
@@ -250,8 +294,18 @@ fn coefficients(run: &RunData, md: &mut String) {
             );
             None
         }
-    };
-    let names = crate::model::coordinate_names(run);
+    }
+}
+
+/// One row per coordinate: the run's value, `z*`, and scikit-learn's and the difference to
+/// it, or the difference to `z*` without it.
+fn coefficient_table(
+    md: &mut String,
+    names: &[String],
+    consensus: &[f64],
+    z_star: &[f64],
+    sk: Option<&[f64]>,
+) {
     match sk {
         Some(_) => {
             let _ = writeln!(
@@ -265,8 +319,8 @@ fn coefficients(run: &RunData, md: &mut String) {
             let _ = writeln!(md, "|---|---:|---:|---:|");
         }
     }
-    for c in 0..m {
-        let (run_c, star) = (consensus[c], s.z_star[c]);
+    for c in 0..z_star.len() {
+        let (run_c, star) = (consensus[c], z_star[c]);
         let _ = match sk {
             Some(sk) => writeln!(
                 md,
@@ -283,6 +337,10 @@ fn coefficients(run: &RunData, md: &mut String) {
             ),
         };
     }
+}
+
+/// The relative distances between the run's model, `z*` and scikit-learn's fit.
+fn relative_errors(md: &mut String, consensus: &[f64], z_star: &[f64], sk: Option<&[f64]>) {
     let rel = |a: &[f64], b: &[f64]| {
         let d: f64 = a
             .iter()
@@ -292,17 +350,13 @@ fn coefficients(run: &RunData, md: &mut String) {
             .sqrt();
         d / b.iter().map(|y| y * y).sum::<f64>().sqrt()
     };
-    let _ = write!(
-        md,
-        "\n‖run − z*‖ / ‖z*‖ = {:.2e}",
-        rel(&consensus, &s.z_star)
-    );
+    let _ = write!(md, "\n‖run − z*‖ / ‖z*‖ = {:.2e}", rel(consensus, z_star));
     if let Some(sk) = sk {
         let _ = write!(
             md,
             "; ‖run − scikit-learn‖ / ‖scikit-learn‖ = {:.2e}; ‖z* − scikit-learn‖ / ‖scikit-learn‖ = {:.2e}",
-            rel(&consensus, sk),
-            rel(&s.z_star, sk)
+            rel(consensus, sk),
+            rel(z_star, sk)
         );
     }
     let _ = writeln!(md, ".\n");

@@ -3,7 +3,7 @@
 //! 1's `d*`) a triangle, and the formation's target `z* + omega_i` hollow circles joined by a
 //! dashed outline.
 
-use super::style::{self, Curve};
+use super::style::{self, Chart, Curve};
 use crate::axis::Axis;
 use crate::data::RunData;
 use crate::error::DrawError;
@@ -163,6 +163,16 @@ impl Positions {
     }
 }
 
+/// The legend's mark of a target, a hollow circle, at `(x, y)`: a closure written out at each
+/// use, so that its element takes the backend type and lifetime of the legend it goes to.
+macro_rules! ring_legend {
+    () => {
+        |(x, y): (i32, i32)| {
+            EmptyElement::at((x + 11, y)) + Circle::new((0, 0), 7, BLACK.mix(0.75).stroke_width(2))
+        }
+    };
+}
+
 impl Picture for Positions {
     fn size(&self) -> (u32, u32) {
         SIZE
@@ -193,10 +203,21 @@ impl Picture for Positions {
             "y_i,2  (second output component)",
         )?;
 
-        let ring = |at: (f64, f64)| Circle::new(at, 9, BLACK.mix(0.75).stroke_width(2));
-        let ring_legend = |(x, y): (i32, i32)| {
-            EmptyElement::at((x + 11, y)) + Circle::new((0, 0), 7, BLACK.mix(0.75).stroke_width(2))
-        };
+        self.draw_landmarks(&mut chart)?;
+        self.draw_paths(&mut chart)?;
+        self.draw_targets(&mut chart)?;
+        style::legend(&mut chart, self.emptiest_corner(xr, yr))?;
+        Ok(())
+    }
+}
+
+impl Positions {
+    /// The target formation's dashed outline and the heat source, under the paths.
+    fn draw_landmarks<'a, DB>(&self, chart: &mut Chart<'a, DB>) -> Result<(), DrawError>
+    where
+        DB: DrawingBackend + 'a,
+        DB::ErrorType: 'static,
+    {
         if self.formation && self.targets.len() >= 3 {
             let mut outline = self.targets.clone();
             outline.push(self.targets[0]);
@@ -208,7 +229,7 @@ impl Picture for Positions {
                     style::GREY.stroke_width(1),
                 ))?
                 .label("target formation z* + ω_i")
-                .legend(ring_legend);
+                .legend(ring_legend!());
         }
         if let Some(s) = self.source {
             chart
@@ -216,7 +237,16 @@ impl Picture for Positions {
                 .label("heat source d*")
                 .legend(|(x, y)| TriangleMarker::new((x + 11, y), 9, BLACK.filled()));
         }
+        Ok(())
+    }
 
+    /// Every agent's path (the first 11 named in the legend when there are more than 12,
+    /// dashed from the eleventh), its initial diamond and its final dot.
+    fn draw_paths<'a, DB>(&self, chart: &mut Chart<'a, DB>) -> Result<(), DrawError>
+    where
+        DB: DrawingBackend + 'a,
+        DB::ErrorType: 'static,
+    {
         let many = self.paths.len() > 12;
         let curves: Vec<Curve> = self
             .paths
@@ -236,8 +266,7 @@ impl Picture for Positions {
                 }
             })
             .collect();
-        style::draw_curves(&mut chart, &curves)?;
-
+        style::draw_curves(chart, &curves)?;
         for (i, (_, p)) in self.paths.iter().enumerate() {
             let c = style::color(i);
             if let Some(first) = p.first() {
@@ -254,10 +283,20 @@ impl Picture for Positions {
                 chart.draw_series(std::iter::once(Circle::new(*last, 5, c.filled())))?;
             }
         }
-        // The targets go on top: hollow, so the final dots show inside them.
+        Ok(())
+    }
+
+    /// The targets, on top (hollow, so the final dots show inside them), and the legend's
+    /// entries of the markers.
+    fn draw_targets<'a, DB>(&self, chart: &mut Chart<'a, DB>) -> Result<(), DrawError>
+    where
+        DB: DrawingBackend + 'a,
+        DB::ErrorType: 'static,
+    {
+        let ring = |at: (f64, f64)| Circle::new(at, 9, BLACK.mix(0.75).stroke_width(2));
         let rings = chart.draw_series(self.targets.iter().map(|t| ring(*t)))?;
         if !self.formation {
-            rings.label("optimum z*").legend(ring_legend);
+            rings.label("optimum z*").legend(ring_legend!());
         }
         chart
             .draw_series(std::iter::empty::<Circle<(f64, f64), i32>>())?
@@ -269,7 +308,6 @@ impl Picture for Positions {
             .draw_series(std::iter::empty::<Circle<(f64, f64), i32>>())?
             .label("final position")
             .legend(|(x, y)| Circle::new((x + 11, y), 5, BLACK.filled()));
-        style::legend(&mut chart, self.emptiest_corner(xr, yr))?;
         Ok(())
     }
 }
