@@ -97,6 +97,30 @@ pub enum ClockLogError {
         /// What is wrong.
         problem: String,
     },
+    /// A cell of a tick's line is not a number.
+    #[error("{path}: line {line}: cell {cell}: {cause}")]
+    Cell {
+        /// The file.
+        path: PathBuf,
+        /// Line number, from 1 (the header).
+        line: usize,
+        /// Cell number, from 1.
+        cell: usize,
+        /// The number parser's error.
+        cause: CellError,
+    },
+}
+
+/// Why a cell of the tick log is not a number: the parser's error, quoted (the crate's
+/// convention: a cause is part of the message, not an error `source`).
+#[derive(Debug, Error)]
+pub enum CellError {
+    /// The tick number `k` is not an unsigned integer.
+    #[error("{0}")]
+    Integer(std::num::ParseIntError),
+    /// A time is not a number.
+    #[error("{0}")]
+    Real(std::num::ParseFloatError),
 }
 
 fn cell(v: Option<f64>) -> String {
@@ -155,10 +179,16 @@ pub fn read_clock_log(path: &Path) -> Result<Vec<TickTiming>, ClockLogError> {
         if cells.len() != 7 {
             return Err(bad(line, format!("{} cells instead of 7", cells.len())));
         }
+        let bad_cell = |c: usize, cause| ClockLogError::Cell {
+            path: path.to_path_buf(),
+            line,
+            cell: c + 1,
+            cause,
+        };
         let num = |c: usize| -> Result<f64, ClockLogError> {
             cells[c]
                 .parse::<f64>()
-                .map_err(|e| bad(line, format!("cell {}: {e}", c + 1)))
+                .map_err(|e| bad_cell(c, CellError::Real(e)))
         };
         let opt = |c: usize| -> Result<Option<f64>, ClockLogError> {
             if cells[c].is_empty() {
@@ -170,7 +200,7 @@ pub fn read_clock_log(path: &Path) -> Result<Vec<TickTiming>, ClockLogError> {
         out.push(TickTiming {
             k: cells[0]
                 .parse()
-                .map_err(|e| bad(line, format!("cell 1: {e}")))?,
+                .map_err(|e| bad_cell(0, CellError::Integer(e)))?,
             t: num(1)?,
             t_next: num(2)?,
             due_s: opt(3)?,
@@ -231,6 +261,27 @@ mod tests {
             .unwrap_err()
             .to_string()
             .contains("header"));
+        // A cell that is not a number keeps the parser's error and names line and cell.
+        let header = format!("{CLOCK_LOG_HEADER}\n");
+        for (row, cell, integer) in [("x,0,1,,0,0,\n", 1, true), ("0,0,1,,0,y,\n", 6, false)] {
+            std::fs::write(&path, format!("{header}{row}")).unwrap();
+            let err = read_clock_log(&path).unwrap_err();
+            let message = err.to_string();
+            match err {
+                ClockLogError::Cell {
+                    line: 2,
+                    cell: c,
+                    cause,
+                    ..
+                } => {
+                    assert_eq!(c, cell, "{message}");
+                    assert_eq!(matches!(cause, CellError::Integer(_)), integer, "{message}");
+                }
+                other => panic!("expected a cell error, got {other:?}"),
+            }
+            let expected = format!("{}: line 2: cell {cell}: invalid ", path.display());
+            assert!(message.starts_with(&expected), "{message}");
+        }
         std::fs::remove_dir_all(&dir).unwrap();
     }
 }

@@ -53,24 +53,24 @@ pub enum RecordingError {
         cause: std::io::Error,
     },
     /// A record cannot be encoded.
-    #[error("{path}: record {index} cannot be encoded: {reason}")]
+    #[error("{path}: record {index} cannot be encoded: {cause}")]
     Encode {
         /// The file.
         path: String,
         /// Record number (0 = header).
         index: usize,
-        /// Encoder message.
-        reason: String,
+        /// The encoder's error.
+        cause: postcard::Error,
     },
     /// A record does not decode.
-    #[error("{path}: record {index} does not decode: {reason}")]
+    #[error("{path}: record {index} does not decode: {cause}")]
     Decode {
         /// The file.
         path: String,
         /// Record number (0 = header).
         index: usize,
-        /// Decoder message.
-        reason: String,
+        /// The decoder's error.
+        cause: postcard::Error,
     },
     /// The header is missing or of another version.
     #[error("{path}: {reason}")]
@@ -128,10 +128,10 @@ impl<W: Write> RecordingWriter<W> {
     }
 
     fn put<T: Serialize>(&mut self, value: &T) -> Result<(), RecordingError> {
-        let bytes = postcard::to_stdvec_cobs(value).map_err(|e| RecordingError::Encode {
+        let bytes = postcard::to_stdvec_cobs(value).map_err(|cause| RecordingError::Encode {
             path: self.path.clone(),
             index: self.count,
-            reason: e.to_string(),
+            cause,
         })?;
         self.out
             .write_all(&bytes)
@@ -184,10 +184,10 @@ impl Recording {
             reason: "empty file".into(),
         })?;
         let header: Header =
-            postcard::from_bytes_cobs(&mut first).map_err(|e| RecordingError::Decode {
+            postcard::from_bytes_cobs(&mut first).map_err(|cause| RecordingError::Decode {
                 path: name.clone(),
                 index: 0,
-                reason: e.to_string(),
+                cause,
             })?;
         if header.version != VERSION {
             return Err(RecordingError::BadHeader {
@@ -198,10 +198,10 @@ impl Recording {
         let mut records = Vec::new();
         for (i, mut frame) in frames.enumerate() {
             let r: WireMessage =
-                postcard::from_bytes_cobs(&mut frame).map_err(|e| RecordingError::Decode {
+                postcard::from_bytes_cobs(&mut frame).map_err(|cause| RecordingError::Decode {
                     path: name.clone(),
                     index: i + 1,
-                    reason: e.to_string(),
+                    cause,
                 })?;
             records.push(r);
         }
@@ -381,5 +381,19 @@ mod tests {
                 .starts_with(&format!("{}: cannot read: ", path.display())),
             "{err}"
         );
+        // A header that does not decode keeps the decoder's error.
+        let path = std::env::temp_dir().join(format!("dptco-recording-{}", std::process::id()));
+        std::fs::write(&path, [0xff, 0xff, 0x00]).unwrap();
+        let err = Recording::read(&path).unwrap_err();
+        let message = err.to_string();
+        assert!(
+            matches!(err, RecordingError::Decode { index: 0, .. }),
+            "{err:?}"
+        );
+        assert!(
+            message.starts_with(&format!("{}: record 0 does not decode: ", path.display())),
+            "{message}"
+        );
+        std::fs::remove_file(&path).unwrap();
     }
 }

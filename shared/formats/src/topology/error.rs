@@ -19,12 +19,13 @@ pub enum TopologyError {
     },
     /// The text is not valid TOML, or a top-level field is missing,
     /// mistyped or unknown.
-    #[error("{origin}: invalid topology TOML: {details}")]
+    #[error("{origin}: invalid topology TOML: {}", .cause.to_string().trim_end())]
     Toml {
         /// Where the text came from.
         origin: String,
-        /// The TOML parser's message, with line, column and field.
-        details: String,
+        /// The TOML parser's error, with line, column and field (quoted in the message, not
+        /// a `source`, as for [`TopologyError::Io`]).
+        cause: toml::de::Error,
     },
     /// A key that the format does not define.
     #[error("{origin}: {field}: unknown field ({details})")]

@@ -45,9 +45,9 @@ pub fn load(path: &Path) -> Result<Topology, TopologyError> {
 
 /// Parses and validates topology TOML; `origin` names the text in errors.
 pub fn parse(text: &str, origin: &str) -> Result<Topology, TopologyError> {
-    let raw: RawTopology = toml::from_str(text).map_err(|e| TopologyError::Toml {
+    let raw: RawTopology = toml::from_str(text).map_err(|cause| TopologyError::Toml {
         origin: origin.to_owned(),
-        details: e.to_string().trim_end().to_owned(),
+        cause,
     })?;
     let agents = raw
         .agents

@@ -153,7 +153,15 @@ fn edge_sections_and_mixed_forms_parse() {
 #[test]
 fn malformed_toml_is_rejected_with_file_name() {
     let err = parse_err("name = \"t\"\nagents = [1, 2\n", "line 2");
-    assert!(matches!(err, TopologyError::Toml { .. }));
+    // The parser's error is kept; the message quotes it without its trailing newline.
+    let TopologyError::Toml { origin, cause } = &err else {
+        panic!("expected a TOML error, got {err:?}");
+    };
+    let expected = format!(
+        "{origin}: invalid topology TOML: {}",
+        cause.to_string().trim_end()
+    );
+    assert_eq!(err.to_string(), expected);
     let err = parse_err("name = \"t\"\nedges = [[1, 2]]\n", "agents");
     assert!(matches!(err, TopologyError::Toml { .. }), "missing field");
     let err = parse_err("name = 5\nagents = [1, 2]\nedges = [[1, 2]]\n", "name");
