@@ -4,7 +4,7 @@
 #![allow(dead_code)]
 
 use dptco_engine::engine::{AgentEngine, Row};
-use dptco_formats::output::{AgentOutcome, RunRecord, Summary};
+use dptco_formats::output::{AgentOutcome, RunMode, RunRecord, Summary};
 use dptco_formats::scenario::{Overrides, PrivateSpec, Scenario, PUBLIC_FILE};
 use dptco_formats::topology::Topology;
 use dptco_protocol::simulate::{self, Simulation};
@@ -202,7 +202,7 @@ pub fn summary_of(
         .zip(peak_u)
         .map(|((p, r), &u)| AgentOutcome::from_rows(p.id, r, u))
         .collect();
-    let record = RunRecord::new(scenario, "in-process", ticks, rounds, 0.0, failure);
+    let record = RunRecord::new(scenario, RunMode::InProcess, ticks, rounds, 0.0, failure);
     dptco_plan::judge::summarize(scenario, privates, &outcomes, record).expect("summary")
 }
 
