@@ -28,8 +28,8 @@ pub enum ScenarioError {
         /// The file.
         file: PathBuf,
         /// The parser's error, with the line, the column and the field (quoted in the
-        /// message, not a `source`).
-        cause: toml::de::Error,
+        /// message, not a `source`; boxed, as it is large).
+        cause: Box<toml::de::Error>,
     },
     /// A field has a value that is not allowed.
     #[error("{file}: field `{field}`: {problem}")]

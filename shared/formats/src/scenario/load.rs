@@ -83,7 +83,7 @@ fn read(file: &Path) -> Result<String, ScenarioError> {
 fn parse<T: serde::de::DeserializeOwned>(file: &Path, text: &str) -> Result<T, ScenarioError> {
     toml::from_str(text).map_err(|cause| ScenarioError::Parse {
         file: file.to_path_buf(),
-        cause,
+        cause: Box::new(cause),
     })
 }
 

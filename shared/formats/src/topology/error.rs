@@ -24,8 +24,8 @@ pub enum TopologyError {
         /// Where the text came from.
         origin: String,
         /// The TOML parser's error, with line, column and field (quoted in the message, not
-        /// a `source`, as for [`TopologyError::Io`]).
-        cause: toml::de::Error,
+        /// a `source`, as for [`TopologyError::Io`]; boxed, as it is large).
+        cause: Box<toml::de::Error>,
     },
     /// A key that the format does not define.
     #[error("{origin}: {field}: unknown field ({details})")]

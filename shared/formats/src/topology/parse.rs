@@ -47,7 +47,7 @@ pub fn load(path: &Path) -> Result<Topology, TopologyError> {
 pub fn parse(text: &str, origin: &str) -> Result<Topology, TopologyError> {
     let raw: RawTopology = toml::from_str(text).map_err(|cause| TopologyError::Toml {
         origin: origin.to_owned(),
-        cause,
+        cause: Box::new(cause),
     })?;
     let agents = raw
         .agents
