@@ -204,8 +204,8 @@ impl Placed {
             placement: resolved,
             cpus,
             record: PlacementRecord {
-                requested: requested.name().to_owned(),
-                resolved: resolved.name().to_owned(),
+                requested,
+                resolved,
                 probe_same_core_us: probe.map(|p| p.same_core_us),
                 probe_cross_core_us: probe.map(|p| p.cross_core_us),
             },
@@ -685,8 +685,8 @@ mod tests {
             placement: Placement::Scheduler,
             cpus: vec![],
             record: PlacementRecord {
-                requested: "scheduler".into(),
-                resolved: "scheduler".into(),
+                requested: Placement::Scheduler,
+                resolved: Placement::Scheduler,
                 probe_same_core_us: None,
                 probe_cross_core_us: None,
             },

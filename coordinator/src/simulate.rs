@@ -8,7 +8,7 @@
 use crate::cli::SimulateArgs;
 use anyhow::{Context, Result};
 use dptco_formats::clock_log;
-use dptco_formats::output::{self, AgentOutcome, RunRecord, Summary, TrajectoryWriter};
+use dptco_formats::output::{self, AgentOutcome, RunMode, RunRecord, Summary, TrajectoryWriter};
 use dptco_formats::scenario::{PrivateSpec, Scenario};
 use dptco_privacy::masks::KeyPair;
 use dptco_protocol::simulate::{self, Simulation};
@@ -143,7 +143,7 @@ fn summarize(
         .collect();
     let mut record = RunRecord::new(
         scenario,
-        "in-process",
+        RunMode::InProcess,
         sim.ticks,
         sim.rounds,
         wall_seconds,
