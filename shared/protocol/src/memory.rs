@@ -152,9 +152,14 @@ impl Run {
         self.wakes.len() - 1
     }
 
-    /// Changes the board with `f`, then wakes the readers `f` names.
+    /// Changes the board with `f`, then wakes the readers `f` names. On one thread nobody
+    /// waits, and nobody is woken: a condition variable's notification is a system call even
+    /// when no thread waits on it.
     fn change<T>(&self, f: impl FnOnce(&mut Board) -> (T, Wake)) -> T {
         let (value, wake) = f(&mut self.lock());
+        if self.clock.is_none() {
+            return value;
+        }
         match wake {
             Wake::Nobody => {}
             Wake::Coordinator => self.wakes[self.coordinator()].notify_all(),
