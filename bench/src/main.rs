@@ -15,7 +15,7 @@ use dptco_bench::measure;
 use dptco_bench::stats;
 use dptco_os::{placement, sched};
 use serde_json::{json, Value};
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 use std::time::Instant;
 
@@ -40,8 +40,6 @@ struct Cli {
     #[arg(long, default_value = ".")]
     root: PathBuf,
 }
-
-const SECTIONS: [&str; 5] = ["round", "auto", "scaling", "accuracy", "profile"];
 
 fn main() -> ExitCode {
     match run(Cli::parse()) {
@@ -137,13 +135,77 @@ fn checks(results: &Value, default: Setup) -> Value {
     Value::Array(out)
 }
 
-fn run(cli: Cli) -> Result<()> {
-    let started = Instant::now();
-    let root = cli.root.canonicalize().context("workspace root")?;
-    let bin = std::env::current_exe()?
-        .parent()
-        .context("binary directory")?
-        .to_path_buf();
+/// One measured section: its printed table, its figures and the samples they were taken from.
+struct Section {
+    table: String,
+    figures: Value,
+    samples: Vec<Sample>,
+}
+
+/// Runs the `round` section.
+fn round_section(ctx: &Ctx) -> Result<Section> {
+    let f = round::run(ctx)?;
+    Ok(Section {
+        table: report::round(&f, ctx.setup().resolve(6)),
+        figures: serde_json::to_value(&f)?,
+        samples: f.samples,
+    })
+}
+
+/// Runs the `auto` section.
+fn auto_section(ctx: &Ctx) -> Result<Section> {
+    let f = auto::run(ctx)?;
+    Ok(Section {
+        table: report::auto(&f),
+        figures: serde_json::to_value(&f)?,
+        samples: f.samples,
+    })
+}
+
+/// Runs the `scaling` section.
+fn scaling_section(ctx: &Ctx) -> Result<Section> {
+    let f = scaling::run(ctx)?;
+    Ok(Section {
+        table: report::scaling(&f),
+        figures: serde_json::to_value(&f)?,
+        samples: f.samples,
+    })
+}
+
+/// Runs the `accuracy` section.
+fn accuracy_section(ctx: &Ctx) -> Result<Section> {
+    let f = accuracy::run(ctx)?;
+    Ok(Section {
+        table: report::accuracy(&f),
+        figures: serde_json::to_value(&f)?,
+        samples: f.samples,
+    })
+}
+
+/// Runs the `profile` section (its figures keep no samples).
+fn profile_section(ctx: &Ctx) -> Result<Section> {
+    let f = profile::run(ctx)?;
+    Ok(Section {
+        table: report::profile(&f),
+        figures: serde_json::to_value(&f)?,
+        samples: Vec::new(),
+    })
+}
+
+/// Runs one section.
+type Runner = fn(&Ctx) -> Result<Section>;
+
+/// Every section by name, in the order they run.
+const SECTIONS: [(&str, Runner); 5] = [
+    ("round", round_section),
+    ("auto", auto_section),
+    ("scaling", scaling_section),
+    ("accuracy", accuracy_section),
+    ("profile", profile_section),
+];
+
+/// Fails unless the release binaries the benchmarks start are next to this one in `bin`.
+fn check_binaries(bin: &Path) -> Result<()> {
     for b in ["coordinator", "agent", "round-floor"] {
         anyhow::ensure!(
             profile::executable(&bin.join(b)),
@@ -151,6 +213,94 @@ fn run(cli: Cli) -> Result<()> {
             bin.join(b).display()
         );
     }
+    Ok(())
+}
+
+/// The sections `--only` selects (all of them without it), in the order they run.
+fn selected_sections(only: &[String]) -> Vec<&'static str> {
+    SECTIONS
+        .iter()
+        .map(|&(name, _)| name)
+        .filter(|s| only.is_empty() || only.iter().any(|o| o == s))
+        .collect()
+}
+
+/// The `settings` record of the results.
+fn settings(cli: &Cli, reps: usize, default: Setup, selected: &[&str], load_start: f64) -> Value {
+    json!({
+        "command": format!("scripts/bench.sh{}", if cli.quick { " --quick" } else { "" }),
+        "quick": cli.quick,
+        "reps": reps,
+        "default_placement": default.placement.name(),
+        "default_scheduling": default.scheduling.name(),
+        "auto_one_core_max_agents": placement::AUTO_ONE_CORE_MAX_AGENTS,
+        "sections": selected,
+        "load1_at_start": load_start,
+    })
+}
+
+/// The session's context, its start and its results file.
+struct Session {
+    ctx: Ctx,
+    started: Instant,
+    out: PathBuf,
+}
+
+impl Session {
+    /// Records `section`'s load and time, re-evaluates the checks and rewrites the results
+    /// file (after every section, so that a failure later keeps the sections already
+    /// measured).
+    fn save(&self, results: &mut Value, section: &str, samples: &[Sample]) -> Result<()> {
+        let refs: Vec<&Sample> = samples.iter().collect();
+        let mut load = load_summary(&refs, &self.ctx);
+        load["load1_end"] = json!(measure::load1());
+        results["load"][section] = load;
+        results["seconds"][section] = json!(self.started.elapsed().as_secs_f64());
+        results["checks"] = checks(results, self.ctx.setup());
+        std::fs::write(&self.out, serde_json::to_string_pretty(results)? + "\n")
+            .with_context(|| format!("cannot write {}", self.out.display()))
+    }
+
+    /// Prints the tables, the checks, the machine's load during `all` and where the results
+    /// went.
+    fn print(&self, tables: &str, results: &Value, all: &[Sample]) {
+        let refs: Vec<&Sample> = all.iter().collect();
+        let load = load_summary(&refs, &self.ctx);
+        print!("{tables}");
+        println!("\n== Checks");
+        for c in results["checks"].as_array().into_iter().flatten() {
+            println!(
+                "  [{}] {} (value {})",
+                if c["pass"] == true { "pass" } else { "FAIL" },
+                c["check"].as_str().unwrap_or(""),
+                c["value"]
+            );
+        }
+        println!(
+            "\nmachine: {} cpus; other work used a median {:.0}% (max {:.0}%) of the CPU during the samples; {} groups repeated, {} samples flagged busy",
+            measure::cpus(),
+            100.0 * load["foreign_share_median"].as_f64().unwrap_or(f64::NAN),
+            100.0 * load["foreign_share_max"].as_f64().unwrap_or(f64::NAN),
+            self.ctx.repeated_groups(),
+            load["busy_samples"]
+        );
+        println!(
+            "results: {} ({:.0} s)",
+            self.out.display(),
+            self.started.elapsed().as_secs_f64()
+        );
+    }
+}
+
+/// Runs the selected sections, saving the results after each, and prints their tables.
+fn run(cli: Cli) -> Result<()> {
+    let started = Instant::now();
+    let root = cli.root.canonicalize().context("workspace root")?;
+    let bin = std::env::current_exe()?
+        .parent()
+        .context("binary directory")?
+        .to_path_buf();
+    check_binaries(&bin)?;
     let reps = cli.reps.unwrap_or(if cli.quick { 3 } else { 5 }).max(1);
     let ctx = Ctx::new(
         root.clone(),
@@ -159,15 +309,7 @@ fn run(cli: Cli) -> Result<()> {
         reps,
         cli.quick,
     )?;
-    let selected: Vec<&str> = if cli.only.is_empty() {
-        SECTIONS.to_vec()
-    } else {
-        SECTIONS
-            .iter()
-            .copied()
-            .filter(|s| cli.only.iter().any(|o| o == s))
-            .collect()
-    };
+    let selected = selected_sections(&cli.only);
     let out = if cli.out.is_absolute() {
         cli.out.clone()
     } else {
@@ -185,93 +327,24 @@ fn run(cli: Cli) -> Result<()> {
         if cli.quick { " (quick)" } else { "" },
         selected.join(",")
     );
-    let mut all: Vec<Sample> = Vec::new();
-    let mut tables = String::new();
-    let default = ctx.setup();
     results["machine"] = machine();
-    results["settings"] = json!({
-        "command": format!("scripts/bench.sh{}", if cli.quick { " --quick" } else { "" }),
-        "quick": cli.quick,
-        "reps": reps,
-        "default_placement": default.placement.name(),
-        "default_scheduling": default.scheduling.name(),
-        "auto_one_core_max_agents": placement::AUTO_ONE_CORE_MAX_AGENTS,
-        "sections": selected,
-        "load1_at_start": load_start,
-    });
+    results["settings"] = settings(&cli, reps, ctx.setup(), &selected, load_start);
     if let Some(dir) = out.parent() {
         std::fs::create_dir_all(dir)?;
     }
-    // The results file is rewritten after every section, so a failure later keeps the
-    // sections already measured.
-    let save = |results: &mut Value, section: &str, samples: &[Sample]| -> Result<()> {
-        let refs: Vec<&Sample> = samples.iter().collect();
-        let mut load = load_summary(&refs, &ctx);
-        load["load1_end"] = json!(measure::load1());
-        results["load"][section] = load;
-        results["seconds"][section] = json!(started.elapsed().as_secs_f64());
-        results["checks"] = checks(results, default);
-        std::fs::write(&out, serde_json::to_string_pretty(results)? + "\n")
-            .with_context(|| format!("cannot write {}", out.display()))
-    };
-    if selected.contains(&"round") {
-        let f = round::run(&ctx)?;
-        tables += &report::round(&f, default.resolve(6));
-        all.extend(f.samples.iter().cloned());
-        results["round"] = serde_json::to_value(&f)?;
-        save(&mut results, "round", &f.samples)?;
+    let session = Session { ctx, started, out };
+    let mut all: Vec<Sample> = Vec::new();
+    let mut tables = String::new();
+    for (name, section) in SECTIONS {
+        if !selected.contains(&name) {
+            continue;
+        }
+        let s = section(&session.ctx)?;
+        tables += &s.table;
+        results[name] = s.figures;
+        session.save(&mut results, name, &s.samples)?;
+        all.extend(s.samples);
     }
-    if selected.contains(&"auto") {
-        let f = auto::run(&ctx)?;
-        tables += &report::auto(&f);
-        all.extend(f.samples.iter().cloned());
-        results["auto"] = serde_json::to_value(&f)?;
-        save(&mut results, "auto", &f.samples)?;
-    }
-    if selected.contains(&"scaling") {
-        let f = scaling::run(&ctx)?;
-        tables += &report::scaling(&f);
-        all.extend(f.samples.iter().cloned());
-        results["scaling"] = serde_json::to_value(&f)?;
-        save(&mut results, "scaling", &f.samples)?;
-    }
-    if selected.contains(&"accuracy") {
-        let f = accuracy::run(&ctx)?;
-        tables += &report::accuracy(&f);
-        all.extend(f.samples.iter().cloned());
-        results["accuracy"] = serde_json::to_value(&f)?;
-        save(&mut results, "accuracy", &f.samples)?;
-    }
-    if selected.contains(&"profile") {
-        let f = profile::run(&ctx)?;
-        tables += &report::profile(&f);
-        results["profile"] = serde_json::to_value(&f)?;
-        save(&mut results, "profile", &[])?;
-    }
-    let refs: Vec<&Sample> = all.iter().collect();
-    let load = load_summary(&refs, &ctx);
-    print!("{tables}");
-    println!("\n== Checks");
-    for c in results["checks"].as_array().into_iter().flatten() {
-        println!(
-            "  [{}] {} (value {})",
-            if c["pass"] == true { "pass" } else { "FAIL" },
-            c["check"].as_str().unwrap_or(""),
-            c["value"]
-        );
-    }
-    println!(
-        "\nmachine: {} cpus; other work used a median {:.0}% (max {:.0}%) of the CPU during the samples; {} groups repeated, {} samples flagged busy",
-        measure::cpus(),
-        100.0 * load["foreign_share_median"].as_f64().unwrap_or(f64::NAN),
-        100.0 * load["foreign_share_max"].as_f64().unwrap_or(f64::NAN),
-        ctx.repeated_groups(),
-        load["busy_samples"]
-    );
-    println!(
-        "results: {} ({:.0} s)",
-        out.display(),
-        started.elapsed().as_secs_f64()
-    );
+    session.print(&tables, &results, &all);
     Ok(())
 }
