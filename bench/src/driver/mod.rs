@@ -117,10 +117,6 @@ impl Ctx {
 
     /// Runs `program` once under `setup` and returns its sample.
     pub fn run(&self, program: &Program, setup: Setup, sample_memory: bool) -> Result<Sample> {
-        let Setup {
-            placement,
-            scheduling,
-        } = setup;
         let dir = self.next_dir(&program.label());
         std::fs::create_dir_all(&dir)?;
         let log = dir.join("stderr.log");
@@ -130,88 +126,67 @@ impl Ctx {
                 topology,
                 rounds,
             } => {
-                let mut cmd = Command::new(self.bin.join("round-floor"));
-                cmd.arg("run")
-                    .args(["--transport", transport.name()])
-                    .arg("--topology")
-                    .arg(topology)
-                    .args(["--rounds", &rounds.to_string()])
-                    .args(["--placement", placement.name()])
-                    .args(["--scheduling", scheduling.name()]);
+                let mut cmd = self.floor_command(*transport, topology, *rounds, setup);
                 let done = measure::run(&mut cmd, &log, false)?;
-                let outcome: Outcome = serde_json::from_str(done.stdout.trim())
-                    .with_context(|| format!("round-floor output {:?}", done.stdout))?;
+                let sample = floor_sample(program, done)?;
                 let _ = std::fs::remove_dir_all(&dir);
-                Ok(Sample {
-                    program: program.label(),
-                    placement: outcome.placement,
-                    scheduling: outcome.scheduling,
-                    agents: outcome.agents,
-                    rounds: outcome.rounds,
-                    loop_seconds: outcome.wall_seconds,
-                    us_per_round: outcome.us_per_round,
-                    max_varpi_error: None,
-                    agent_memory: outcome.agent_memory,
-                    usage: done.usage,
-                    busy: false,
-                    probe_us: None,
-                    out: None,
-                })
+                Ok(sample)
             }
             Program::Launch { scenario, args, .. } | Program::Simulate { scenario, args, .. } => {
                 let launch = matches!(program, Program::Launch { .. });
                 let out = dir.join("out");
-                let mut cmd = Command::new(self.bin.join("coordinator"));
-                if launch {
-                    cmd.arg("launch").arg("--quiet");
-                    cmd.args(["--placement", placement.name()]);
-                    cmd.args(["--scheduling", scheduling.name()]);
-                } else {
-                    cmd.arg("simulate");
-                }
-                cmd.arg("--scenario").arg(scenario).arg("--out").arg(&out);
-                cmd.args(args);
+                let mut cmd = self.coordinator_command(launch, setup, scenario, args, &out);
                 let done = measure::run(&mut cmd, &log, launch && sample_memory)?;
                 let summary = read_json(&out.join("summary.json"))?;
-                let rounds = summary["rounds"]
-                    .as_u64()
-                    .ok_or_else(|| anyhow!("summary without rounds in {}", out.display()))?;
-                let loop_seconds = summary["wall_seconds"].as_f64().unwrap_or(f64::NAN);
-                let agent_memory = done.memory.map(|m| m.named("agent")).unwrap_or_default();
-                let keep = program.keep_outputs();
-                if !keep {
+                let sample = coordinator_sample(program, setup, &summary, done, &out)?;
+                if !program.keep_outputs() {
                     let _ = std::fs::remove_dir_all(&dir);
                 }
-                let agents = summary["agents"].as_u64().unwrap_or(0) as usize;
-                let placed = &summary["placement"];
-                let probe_us = match (
-                    placed["probe_same_core_us"].as_f64(),
-                    placed["probe_cross_core_us"].as_f64(),
-                ) {
-                    (Some(same), Some(cross)) => Some([same, cross]),
-                    _ => None,
-                };
-                Ok(Sample {
-                    program: program.label(),
-                    placement: match placed["resolved"].as_str() {
-                        _ if !launch => "in-process".to_owned(),
-                        Some(resolved) => resolved.to_owned(),
-                        None => placement.resolve(agents).name().to_owned(),
-                    },
-                    scheduling: scheduling.name().to_owned(),
-                    agents,
-                    rounds,
-                    loop_seconds,
-                    us_per_round: 1e6 * loop_seconds / rounds.max(1) as f64,
-                    max_varpi_error: summary["max_varpi_error"].as_f64(),
-                    agent_memory,
-                    usage: done.usage,
-                    busy: false,
-                    probe_us,
-                    out: keep.then_some(out),
-                })
+                Ok(sample)
             }
         }
+    }
+
+    /// The `round-floor run` command of a floor program under `setup`.
+    fn floor_command(
+        &self,
+        transport: Transport,
+        topology: &Path,
+        rounds: u64,
+        setup: Setup,
+    ) -> Command {
+        let mut cmd = Command::new(self.bin.join("round-floor"));
+        cmd.arg("run")
+            .args(["--transport", transport.name()])
+            .arg("--topology")
+            .arg(topology)
+            .args(["--rounds", &rounds.to_string()])
+            .args(["--placement", setup.placement.name()])
+            .args(["--scheduling", setup.scheduling.name()]);
+        cmd
+    }
+
+    /// The `coordinator launch` (with `setup`) or `coordinator simulate` command of a
+    /// scenario, writing to `out`.
+    fn coordinator_command(
+        &self,
+        launch: bool,
+        setup: Setup,
+        scenario: &Path,
+        args: &[OsString],
+        out: &Path,
+    ) -> Command {
+        let mut cmd = Command::new(self.bin.join("coordinator"));
+        if launch {
+            cmd.arg("launch").arg("--quiet");
+            cmd.args(["--placement", setup.placement.name()]);
+            cmd.args(["--scheduling", setup.scheduling.name()]);
+        } else {
+            cmd.arg("simulate");
+        }
+        cmd.arg("--scenario").arg(scenario).arg("--out").arg(out);
+        cmd.args(args);
+        cmd
     }
 
     /// Runs `group` (one repetition of programs compared side by side) until other work used
@@ -253,6 +228,72 @@ impl Ctx {
             std::thread::sleep(self.backoff);
         }
     }
+}
+
+/// The sample of a floor program from its run (`round-floor` prints its outcome as JSON).
+fn floor_sample(program: &Program, done: measure::Finished) -> Result<Sample> {
+    let outcome: Outcome = serde_json::from_str(done.stdout.trim())
+        .with_context(|| format!("round-floor output {:?}", done.stdout))?;
+    Ok(Sample {
+        program: program.label(),
+        placement: outcome.placement,
+        scheduling: outcome.scheduling,
+        agents: outcome.agents,
+        rounds: outcome.rounds,
+        loop_seconds: outcome.wall_seconds,
+        us_per_round: outcome.us_per_round,
+        max_varpi_error: None,
+        agent_memory: outcome.agent_memory,
+        usage: done.usage,
+        busy: false,
+        probe_us: None,
+        out: None,
+    })
+}
+
+/// The sample of a `coordinator launch` or `simulate` run under `setup` from its
+/// `summary.json` (in `out`).
+fn coordinator_sample(
+    program: &Program,
+    setup: Setup,
+    summary: &serde_json::Value,
+    done: measure::Finished,
+    out: &Path,
+) -> Result<Sample> {
+    let launch = matches!(program, Program::Launch { .. });
+    let rounds = summary["rounds"]
+        .as_u64()
+        .ok_or_else(|| anyhow!("summary without rounds in {}", out.display()))?;
+    let loop_seconds = summary["wall_seconds"].as_f64().unwrap_or(f64::NAN);
+    let agent_memory = done.memory.map(|m| m.named("agent")).unwrap_or_default();
+    let agents = summary["agents"].as_u64().unwrap_or(0) as usize;
+    let placed = &summary["placement"];
+    let probe_us = match (
+        placed["probe_same_core_us"].as_f64(),
+        placed["probe_cross_core_us"].as_f64(),
+    ) {
+        (Some(same), Some(cross)) => Some([same, cross]),
+        _ => None,
+    };
+    Ok(Sample {
+        program: program.label(),
+        placement: match placed["resolved"].as_str() {
+            _ if !launch => "in-process".to_owned(),
+            Some(resolved) => resolved.to_owned(),
+            None => setup.placement.resolve(agents).name().to_owned(),
+        },
+        scheduling: setup.scheduling.name().to_owned(),
+        agents,
+        rounds,
+        loop_seconds,
+        us_per_round: 1e6 * loop_seconds / rounds.max(1) as f64,
+        max_varpi_error: summary["max_varpi_error"].as_f64(),
+        agent_memory,
+        usage: done.usage,
+        busy: false,
+        probe_us,
+        out: program.keep_outputs().then(|| out.to_path_buf()),
+    })
 }
 
 /// Reads a JSON file.
