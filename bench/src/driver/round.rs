@@ -20,6 +20,7 @@ use dptco_os::placement::Placement;
 use dptco_os::sched::Scheduling;
 use serde::Serialize;
 use std::collections::BTreeMap;
+use std::path::Path;
 
 /// Every placement, in the order measured.
 pub const PLACEMENTS: [Placement; 3] =
@@ -98,7 +99,7 @@ pub struct LargerPlacement {
 }
 
 /// Rounds the runtime runs on a scenario with its shipped settings.
-pub fn rounds_of(dir: &std::path::Path, overrides: &Overrides) -> Result<u64> {
+pub fn rounds_of(dir: &Path, overrides: &Overrides) -> Result<u64> {
     let s = Scenario::load(dir, overrides)?;
     Ok((s.schedule().len() * s.spec.schedule.scheme.stages()) as u64)
 }
@@ -134,48 +135,64 @@ fn per_program(samples: &[Sample], f: impl Fn(&Sample) -> f64) -> BTreeMap<Strin
         .collect()
 }
 
-/// Runs figures 2 and 5.
-pub fn run(ctx: &Ctx) -> Result<RoundFigures> {
-    let q6 = ctx.scenario("quadratic-ring6");
-    let ex1 = ctx.scenario("paper-example1");
-    let rounds = rounds_of(&q6, &Overrides::default())?;
+/// A `coordinator launch` of a shipped scenario with its own settings.
+fn launch(label: &str, dir: &Path) -> Program {
+    Program::Launch {
+        label: label.to_owned(),
+        scenario: dir.to_path_buf(),
+        args: Vec::new(),
+        keep: false,
+    }
+}
+
+/// A `coordinator simulate` of a shipped scenario with its own settings.
+fn simulate(label: &str, dir: &Path) -> Program {
+    Program::Simulate {
+        label: label.to_owned(),
+        scenario: dir.to_path_buf(),
+        args: Vec::new(),
+        keep: false,
+    }
+}
+
+/// The programs of every `N = 6` group: the floors over `ring6` for `rounds` rounds, then
+/// the runtime on `q6` and `ex1`.
+fn n6_programs(ctx: &Ctx, q6: &Path, ex1: &Path, rounds: u64) -> Vec<Program> {
     let ring6 = ctx.topology("ring6");
     let floor = |transport| Program::Floor {
         transport,
         topology: ring6.clone(),
         rounds,
     };
-    let launch = |label: &str, dir: &std::path::Path| Program::Launch {
-        label: label.to_owned(),
-        scenario: dir.to_path_buf(),
-        args: Vec::new(),
-        keep: false,
-    };
-    let simulate = |label: &str, dir: &std::path::Path| Program::Simulate {
-        label: label.to_owned(),
-        scenario: dir.to_path_buf(),
-        args: Vec::new(),
-        keep: false,
-    };
-    let programs = vec![
+    vec![
         floor(Transport::Iox),
         floor(Transport::IoxThreadsafe),
         floor(Transport::IoxPoll),
         floor(Transport::Links),
         floor(Transport::Uds),
         floor(Transport::Handoff),
-        launch("runtime-q6", &q6),
-        launch("runtime-ex1", &ex1),
-    ];
-    let setups = setups();
+        launch("runtime-q6", q6),
+        launch("runtime-ex1", ex1),
+    ]
+}
+
+/// Runs the `N = 6` groups, every repetition under every setup (the default one also runs
+/// both scenarios in one process), and returns the groups by setup name.
+fn run_n6(
+    ctx: &Ctx,
+    programs: &[Program],
+    q6: &Path,
+    ex1: &Path,
+    setups: &[Setup],
+) -> Result<BTreeMap<String, Vec<Vec<Sample>>>> {
     let default = ctx.setup().resolve(6);
     let mut by_setup: BTreeMap<String, Vec<Vec<Sample>>> = BTreeMap::new();
     for rep in 0..ctx.reps {
         for (i, &setup) in setups.iter().enumerate() {
-            let mut list = rotated(&programs, rep + i);
+            let mut list = rotated(programs, rep + i);
             if setup == default {
-                list.push(simulate("simulate-q6", &q6));
-                list.push(simulate("simulate-ex1", &ex1));
+                list.push(simulate("simulate-q6", q6));
+                list.push(simulate("simulate-ex1", ex1));
             }
             let name = format!("round N=6 {setup} rep {}", rep + 1);
             eprintln!("{name}");
@@ -183,9 +200,18 @@ pub fn run(ctx: &Ctx) -> Result<RoundFigures> {
             by_setup.entry(setup.name()).or_default().push(group);
         }
     }
+    Ok(by_setup)
+}
+
+/// The figures of each setup from its groups, in the order of `setups`; their samples are
+/// appended to `samples`.
+fn n6_figures(
+    setups: &[Setup],
+    mut by_setup: BTreeMap<String, Vec<Vec<Sample>>>,
+    samples: &mut Vec<Sample>,
+) -> Vec<PlacementFigures> {
     let mut placements = Vec::new();
-    let mut samples = Vec::new();
-    for setup in &setups {
+    for setup in setups {
         let groups = by_setup.remove(&setup.name()).unwrap_or_default();
         let flat: Vec<Sample> = groups.iter().flatten().cloned().collect();
         placements.push(PlacementFigures {
@@ -200,43 +226,63 @@ pub fn run(ctx: &Ctx) -> Result<RoundFigures> {
         });
         samples.extend(flat);
     }
+    placements
+}
 
+/// The ring of `n` agents under each placement (default scheduling policy): the iceoryx2
+/// floor against the runtime, at most three repetitions; its samples are appended to
+/// `samples`.
+fn larger_ring(ctx: &Ctx, n: usize, samples: &mut Vec<Sample>) -> Result<Vec<LargerPlacement>> {
+    let sc = scaling::scenario(ctx, Family::Ring, n)?;
+    let list = vec![
+        Program::Floor {
+            transport: Transport::Iox,
+            topology: sc.topology.clone(),
+            rounds: sc.rounds,
+        },
+        sc.launch("runtime"),
+    ];
+    let mut by: BTreeMap<&str, Vec<Sample>> = BTreeMap::new();
+    for rep in 0..ctx.reps.min(3) {
+        for &placement in &PLACEMENTS {
+            let setup = Setup {
+                placement,
+                scheduling: ctx.scheduling,
+            };
+            let name = format!("placement N={n} {setup} rep {}", rep + 1);
+            eprintln!("{name}");
+            let group = ctx.group(&name, || run_all(ctx, &rotated(&list, rep), setup, false))?;
+            by.entry(placement.name()).or_default().extend(group);
+        }
+    }
+    let mut larger = Vec::new();
+    for placement in PLACEMENTS {
+        let flat = by.remove(placement.name()).unwrap_or_default();
+        larger.push(LargerPlacement {
+            agents: n,
+            placement: placement.name().to_owned(),
+            scheduling: ctx.scheduling.name().to_owned(),
+            us_per_round: per_program(&flat, |s| s.us_per_round),
+        });
+        samples.extend(flat);
+    }
+    Ok(larger)
+}
+
+/// Runs figures 2 and 5.
+pub fn run(ctx: &Ctx) -> Result<RoundFigures> {
+    let q6 = ctx.scenario("quadratic-ring6");
+    let ex1 = ctx.scenario("paper-example1");
+    let rounds = rounds_of(&q6, &Overrides::default())?;
+    let programs = n6_programs(ctx, &q6, &ex1, rounds);
+    let setups = setups();
+    let by_setup = run_n6(ctx, &programs, &q6, &ex1, &setups)?;
+    let mut samples = Vec::new();
+    let placements = n6_figures(&setups, by_setup, &mut samples);
     let mut larger = Vec::new();
     let sizes: &[usize] = if ctx.quick { &[24] } else { &[12, 24, 48, 96] };
     for &n in sizes {
-        let sc = scaling::scenario(ctx, Family::Ring, n)?;
-        let list = vec![
-            Program::Floor {
-                transport: Transport::Iox,
-                topology: sc.topology.clone(),
-                rounds: sc.rounds,
-            },
-            sc.launch("runtime"),
-        ];
-        let mut by: BTreeMap<&str, Vec<Sample>> = BTreeMap::new();
-        for rep in 0..ctx.reps.min(3) {
-            for &placement in &PLACEMENTS {
-                let setup = Setup {
-                    placement,
-                    scheduling: ctx.scheduling,
-                };
-                let name = format!("placement N={n} {setup} rep {}", rep + 1);
-                eprintln!("{name}");
-                let group =
-                    ctx.group(&name, || run_all(ctx, &rotated(&list, rep), setup, false))?;
-                by.entry(placement.name()).or_default().extend(group);
-            }
-        }
-        for placement in PLACEMENTS {
-            let flat = by.remove(placement.name()).unwrap_or_default();
-            larger.push(LargerPlacement {
-                agents: n,
-                placement: placement.name().to_owned(),
-                scheduling: ctx.scheduling.name().to_owned(),
-                us_per_round: per_program(&flat, |s| s.us_per_round),
-            });
-            samples.extend(flat);
-        }
+        larger.extend(larger_ring(ctx, n, &mut samples)?);
     }
     Ok(RoundFigures {
         rounds,
