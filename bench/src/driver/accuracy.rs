@@ -15,9 +15,12 @@
 use super::{read_json, Ctx, Program, Sample};
 use crate::stats::Stat;
 use anyhow::{bail, Result};
+use dptco_engine::clock::NaturalClock;
+use dptco_engine::gains::Horizon;
 use dptco_formats::output::Trajectory;
 use dptco_formats::scenario::{Overrides, Scenario};
 use serde::Serialize;
+use std::collections::BTreeMap;
 use std::ffi::OsString;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
@@ -218,18 +221,20 @@ fn trial(
     ))
 }
 
-fn schedules(ctx: &Ctx, name: &str) -> Result<(Schedules, Vec<Sample>)> {
-    let dir = ctx.scenario(name);
-    let shipped = Scenario::load(&dir, &Overrides::default())?;
-    let horizon = shipped.horizon();
-    let clock = shipped.clock();
-    let stages = shipped.spec.schedule.scheme.stages() as u64;
-    let h0 = shipped.spec.schedule.max_step;
-    // Where the shipped schedule reaches the target.
+/// Whether trial `a` reached the target in fewer ticks than the best so far, `b` (or there is
+/// none yet).
+fn fewer(a: &Trial, b: &Option<(Trial, f64)>) -> bool {
+    b.as_ref()
+        .is_none_or(|(b, _)| a.ticks_to_target < b.ticks_to_target)
+}
+
+/// The tick at which the shipped schedule of `name` first reaches the target, with the row
+/// times and the kept output directory of that reference run (one process).
+fn reference_hit(ctx: &Ctx, name: &str, dir: &Path) -> Result<(usize, Vec<f64>, PathBuf)> {
     let reference = ctx.run(
         &Program::Simulate {
             label: format!("reference-{name}"),
-            scenario: dir.clone(),
+            scenario: dir.to_path_buf(),
             args: Vec::new(),
             keep: true,
         },
@@ -241,26 +246,23 @@ fn schedules(ctx: &Ctx, name: &str) -> Result<(Schedules, Vec<Sample>)> {
     let Some(hit) = hit else {
         bail!("{name} does not reach {TARGET:e} with its shipped schedule");
     };
-    let s_hit = clock.s_of_t(times[hit]);
-    let t_trial = clock.t_of_s(1.25 * s_hit).min(shipped.t_end());
-    let eps = 1.0 - (t_trial - horizon.t0) / horizon.big_t;
-    let mut trials = Vec::new();
-    let mut winners: Vec<(Trial, f64)> = Vec::new();
+    Ok((hit, times, out))
+}
 
-    // Uniform in s: the shipped step, then doubled while the target is still reached.
-    let growth: f64 = if ctx.quick {
-        2.0
-    } else {
-        std::f64::consts::SQRT_2
-    };
-    let fewer = |a: &Trial, b: &Option<(Trial, f64)>| {
-        b.as_ref()
-            .is_none_or(|(b, _)| a.ticks_to_target < b.ticks_to_target)
-    };
+/// Uniform in `s`: the shipped step `h0`, then doubled (at most 64 times it) while the target
+/// is still reached; every trial is appended to `trials`, and the best one is returned with
+/// the `t` of its hit.
+fn uniform_s_trials(
+    ctx: &Ctx,
+    dir: &Path,
+    h0: f64,
+    eps: f64,
+    trials: &mut Vec<Trial>,
+) -> Result<Option<(Trial, f64)>> {
     let mut best_s: Option<(Trial, f64)> = None;
     let mut f = 1.0;
     while f <= 64.0 {
-        let (t, t_hit) = trial(ctx, &dir, "uniform-s", h0 * f, eps)?;
+        let (t, t_hit) = trial(ctx, dir, "uniform-s", h0 * f, eps)?;
         trials.push(t.clone());
         match t_hit {
             Some(th) if t.ticks_to_target.is_some() => {
@@ -272,19 +274,34 @@ fn schedules(ctx: &Ctx, name: &str) -> Result<(Schedules, Vec<Sample>)> {
         }
         f *= 2.0;
     }
-    winners.extend(best_s);
+    Ok(best_s)
+}
 
-    // Uniform in t: from as many ticks as the natural clock needs, then fewer while the
-    // target is still reached, or more until it is.
-    let span = t_trial - horizon.t0;
+/// Uniform in `t` over `span`: from `ticks` ticks (as many as the natural clock needs), then
+/// fewer by a factor of `sqrt 2` (2 with `--quick`) while the target is still reached, or
+/// more until it is, within a time budget; every trial is appended to `trials`, and the best
+/// one is returned with the `t` of its hit.
+fn uniform_t_trials(
+    ctx: &Ctx,
+    dir: &Path,
+    span: f64,
+    ticks: usize,
+    eps: f64,
+    trials: &mut Vec<Trial>,
+) -> Result<Option<(Trial, f64)>> {
+    let growth: f64 = if ctx.quick {
+        2.0
+    } else {
+        std::f64::consts::SQRT_2
+    };
     let budget = if ctx.quick { 60.0 } else { 240.0 };
     let mut spent = 0.0;
-    let mut n = hit as f64;
+    let mut n = ticks as f64;
     let mut best_t: Option<(Trial, f64)> = None;
     let mut going_down: Option<bool> = None;
     loop {
         let step = span / n.ceil();
-        let (t, t_hit) = trial(ctx, &dir, "uniform-t", step, eps)?;
+        let (t, t_hit) = trial(ctx, dir, "uniform-t", step, eps)?;
         spent += t.seconds;
         trials.push(t.clone());
         let reached = t.ticks_to_target.is_some() && t_hit.is_some();
@@ -301,21 +318,44 @@ fn schedules(ctx: &Ctx, name: &str) -> Result<(Schedules, Vec<Sample>)> {
         }
         n = if down { n / growth } else { n * growth };
     }
-    winners.extend(best_t);
+    Ok(best_t)
+}
 
-    // Cut each winner at the target and time it, launch to exit.
-    let mut best = Vec::new();
-    let mut samples = Vec::new();
-    let mut cut_programs = Vec::new();
-    for (t, t_hit) in &winners {
+/// A winning schedule cut at the target, and its two timed programs.
+struct Cut {
+    /// The winning trial.
+    trial: Trial,
+    /// `t` at which it reached the target.
+    t_hit: f64,
+    /// Ticks to the target.
+    ticks: u64,
+    /// The cut schedule as separate processes.
+    launch: Program,
+    /// The cut schedule in one process.
+    simulate: Program,
+}
+
+/// The trial runs' window: the scenario's clock and horizon and the end `t_trial` of its
+/// trials.
+struct Window {
+    clock: NaturalClock,
+    horizon: Horizon,
+    t_trial: f64,
+}
+
+/// Cuts each winner of scenario `name` (in `dir`) at the tick that reached the target, with
+/// the step the trial actually used (its span divided into equal steps).
+fn cuts(name: &str, dir: &Path, winners: &[(Trial, f64)], w: &Window) -> Vec<Cut> {
+    let span = w.t_trial - w.horizon.t0;
+    let mut cuts = Vec::new();
+    for (t, t_hit) in winners {
         let ticks = t.ticks_to_target.expect("winner") as u64;
-        // The step the trial actually used: its span divided into equal steps.
         let actual = if t.spacing == "uniform-s" {
-            clock.s_of_t(t_trial) / t.ticks as f64
+            w.clock.s_of_t(w.t_trial) / t.ticks as f64
         } else {
             span / t.ticks as f64
         };
-        let cut_eps = 1.0 - (t_hit - horizon.t0) / horizon.big_t;
+        let cut_eps = 1.0 - (t_hit - w.horizon.t0) / w.horizon.big_t;
         let args: Vec<OsString> = vec![
             "--eps".into(),
             fmt(cut_eps),
@@ -326,23 +366,35 @@ fn schedules(ctx: &Ctx, name: &str) -> Result<(Schedules, Vec<Sample>)> {
         ];
         let launch = Program::Launch {
             label: format!("{name}-{}-processes", t.spacing),
-            scenario: dir.clone(),
+            scenario: dir.to_path_buf(),
             args: args.clone(),
             keep: false,
         };
         let simulate = Program::Simulate {
             label: format!("{name}-{}-in-process", t.spacing),
-            scenario: dir.clone(),
+            scenario: dir.to_path_buf(),
             args,
             keep: false,
         };
-        cut_programs.push((t.clone(), *t_hit, ticks, launch, simulate));
+        cuts.push(Cut {
+            trial: t.clone(),
+            t_hit: *t_hit,
+            ticks,
+            launch,
+            simulate,
+        });
     }
-    let mut by_label: std::collections::BTreeMap<String, Vec<Sample>> = Default::default();
+    cuts
+}
+
+/// Times every cut schedule of `name`, launch to exit, both modes side by side in every
+/// repetition; the samples by program label.
+fn time_cuts(ctx: &Ctx, name: &str, cuts: &[Cut]) -> Result<BTreeMap<String, Vec<Sample>>> {
+    let mut by_label: BTreeMap<String, Vec<Sample>> = Default::default();
     for rep in 0..ctx.reps {
-        let list: Vec<Program> = cut_programs
+        let list: Vec<Program> = cuts
             .iter()
-            .flat_map(|(_, _, _, l, s)| [l.clone(), s.clone()])
+            .flat_map(|c| [c.launch.clone(), c.simulate.clone()])
             .collect();
         let list = super::rotated(&list, rep);
         let name = format!("to 1e-10 {name} rep {}", rep + 1);
@@ -352,17 +404,29 @@ fn schedules(ctx: &Ctx, name: &str) -> Result<(Schedules, Vec<Sample>)> {
             by_label.entry(s.program.clone()).or_default().push(s);
         }
     }
-    for (t, t_hit, ticks, launch, simulate) in cut_programs {
-        let proc_samples = by_label.remove(&launch.label()).unwrap_or_default();
-        let sim_samples = by_label.remove(&simulate.label()).unwrap_or_default();
+    Ok(by_label)
+}
+
+/// The figures of each cut from its timed samples (a tick is `stages` rounds), and those
+/// samples in the order of the cuts.
+fn to_targets(
+    cuts: Vec<Cut>,
+    mut by_label: BTreeMap<String, Vec<Sample>>,
+    stages: u64,
+) -> (Vec<ToTarget>, Vec<Sample>) {
+    let mut best = Vec::new();
+    let mut samples = Vec::new();
+    for c in cuts {
+        let proc_samples = by_label.remove(&c.launch.label()).unwrap_or_default();
+        let sim_samples = by_label.remove(&c.simulate.label()).unwrap_or_default();
         let walls =
             |v: &[Sample]| Stat::of(&v.iter().map(|s| s.usage.wall_seconds).collect::<Vec<_>>());
         best.push(ToTarget {
-            spacing: t.spacing.clone(),
-            step: t.step,
-            ticks,
-            rounds: ticks * stages,
-            t: t_hit,
+            spacing: c.trial.spacing.clone(),
+            step: c.trial.step,
+            ticks: c.ticks,
+            rounds: c.ticks * stages,
+            t: c.t_hit,
             final_error: proc_samples.first().and_then(|s| s.max_varpi_error),
             processes_seconds: walls(&proc_samples),
             in_process_seconds: walls(&sim_samples),
@@ -370,14 +434,49 @@ fn schedules(ctx: &Ctx, name: &str) -> Result<(Schedules, Vec<Sample>)> {
         samples.extend(proc_samples);
         samples.extend(sim_samples);
     }
+    (best, samples)
+}
+
+/// Rounds of the uniform-`t` winner over rounds of the uniform-`s` one, when both exist.
+fn rounds_ratio(best: &[ToTarget]) -> Option<f64> {
     let rounds_of = |sp: &str| {
         best.iter()
             .find(|b| b.spacing == sp)
             .map(|b| b.rounds as f64)
     };
-    let rounds_ratio = rounds_of("uniform-t")
+    rounds_of("uniform-t")
         .zip(rounds_of("uniform-s"))
-        .map(|(a, b)| a / b);
+        .map(|(a, b)| a / b)
+}
+
+/// The natural clock against uniform-in-`t` ticks for scenario `name`: the trials of both
+/// spacings up to a little past where the shipped schedule reaches the target, then each
+/// spacing's winner cut at the target and timed.
+fn schedules(ctx: &Ctx, name: &str) -> Result<(Schedules, Vec<Sample>)> {
+    let dir = ctx.scenario(name);
+    let shipped = Scenario::load(&dir, &Overrides::default())?;
+    let horizon = shipped.horizon();
+    let clock = shipped.clock();
+    let stages = shipped.spec.schedule.scheme.stages() as u64;
+    let h0 = shipped.spec.schedule.max_step;
+    let (hit, times, out) = reference_hit(ctx, name, &dir)?;
+    let s_hit = clock.s_of_t(times[hit]);
+    let t_trial = clock.t_of_s(1.25 * s_hit).min(shipped.t_end());
+    let eps = 1.0 - (t_trial - horizon.t0) / horizon.big_t;
+    let mut trials = Vec::new();
+    let mut winners: Vec<(Trial, f64)> = Vec::new();
+    winners.extend(uniform_s_trials(ctx, &dir, h0, eps, &mut trials)?);
+    let span = t_trial - horizon.t0;
+    winners.extend(uniform_t_trials(ctx, &dir, span, hit, eps, &mut trials)?);
+    let window = Window {
+        clock,
+        horizon,
+        t_trial,
+    };
+    let cuts = cuts(name, &dir, &winners, &window);
+    let by_label = time_cuts(ctx, name, &cuts)?;
+    let (best, samples) = to_targets(cuts, by_label, stages);
+    let rounds_ratio = rounds_ratio(&best);
     let _ = std::fs::remove_dir_all(out.parent().unwrap_or(&out));
     Ok((
         Schedules {
