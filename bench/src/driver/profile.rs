@@ -251,13 +251,12 @@ pub struct CpuProfile {
     pub top: Vec<ProfileLine>,
 }
 
-/// Profiles one runtime run with `perf record -e cpu-clock`.
-fn perf_profile(ctx: &Ctx) -> Result<CpuProfile> {
-    let data = ctx.work.join("runs").join("perf.data");
-    let out = ctx.work.join("runs").join("perf-out");
+/// Records one runtime run on `quadratic-ring6` (output in `out`) with
+/// `perf record -e cpu-clock` into `data`.
+fn perf_record(ctx: &Ctx, data: &Path, out: &Path) -> Result<()> {
     let status = Command::new("perf")
         .args(["record", "-q", "-e", "cpu-clock", "-F", "4999", "-o"])
-        .arg(&data)
+        .arg(data)
         .arg("--")
         .arg(ctx.bin.join("coordinator"))
         .args([
@@ -271,12 +270,17 @@ fn perf_profile(ctx: &Ctx) -> Result<CpuProfile> {
         ])
         .arg(ctx.scenario("quadratic-ring6"))
         .arg("--out")
-        .arg(&out)
+        .arg(out)
         .stdout(std::process::Stdio::null())
         .stderr(std::process::Stdio::null())
         .status()
         .context("cannot run perf")?;
     anyhow::ensure!(status.success(), "perf record failed");
+    Ok(())
+}
+
+/// The lines of `perf report` on `data`, heaviest first, by process, binary and symbol.
+fn perf_report(data: &Path) -> Result<Vec<ProfileLine>> {
     let report = Command::new("perf")
         .args([
             "report",
@@ -286,40 +290,42 @@ fn perf_profile(ctx: &Ctx) -> Result<CpuProfile> {
             "overhead,comm,dso,sym",
             "-i",
         ])
-        .arg(&data)
+        .arg(data)
         .stderr(std::process::Stdio::null())
         .output()
         .context("cannot run perf report")?;
     let text = String::from_utf8_lossy(&report.stdout);
-    let mut lines = Vec::new();
-    for line in text.lines() {
-        let line = line.trim();
-        if line.is_empty() || line.starts_with('#') {
-            continue;
-        }
-        // `12.34%  comm  dso  [.] symbol`
-        let Some((pct, rest)) = line.split_once('%') else {
-            continue;
-        };
-        let Ok(percent) = pct.trim().parse::<f64>() else {
-            continue;
-        };
-        let f: Vec<&str> = rest.split_whitespace().collect();
-        if f.len() < 3 {
-            continue;
-        }
-        let symbol = f[3.min(f.len() - 1)..].join(" ");
-        let symbol = symbol
-            .trim_start_matches("[.] ")
-            .trim_start_matches("[k] ")
-            .to_owned();
-        lines.push(ProfileLine {
-            percent,
-            comm: f[0].to_owned(),
-            dso: f[1].to_owned(),
-            symbol,
-        });
+    Ok(text.lines().filter_map(profile_line).collect())
+}
+
+/// One line of `perf report`, `12.34%  comm  dso  [.] symbol`; `None` for comments, blank
+/// lines and anything else.
+fn profile_line(line: &str) -> Option<ProfileLine> {
+    let line = line.trim();
+    if line.is_empty() || line.starts_with('#') {
+        return None;
     }
+    let (pct, rest) = line.split_once('%')?;
+    let percent = pct.trim().parse::<f64>().ok()?;
+    let f: Vec<&str> = rest.split_whitespace().collect();
+    if f.len() < 3 {
+        return None;
+    }
+    let symbol = f[3.min(f.len() - 1)..].join(" ");
+    let symbol = symbol
+        .trim_start_matches("[.] ")
+        .trim_start_matches("[k] ")
+        .to_owned();
+    Some(ProfileLine {
+        percent,
+        comm: f[0].to_owned(),
+        dso: f[1].to_owned(),
+        symbol,
+    })
+}
+
+/// The profile of `lines`: shares by category and by process, and the 30 heaviest lines.
+fn cpu_profile(mut lines: Vec<ProfileLine>) -> CpuProfile {
     let mut categories = BTreeMap::new();
     let mut by_process = BTreeMap::new();
     for l in &lines {
@@ -329,13 +335,124 @@ fn perf_profile(ctx: &Ctx) -> Result<CpuProfile> {
         *by_process.entry(l.comm.clone()).or_insert(0.0) += l.percent;
     }
     lines.truncate(30);
-    let _ = std::fs::remove_file(&data);
-    let _ = std::fs::remove_dir_all(&out);
-    Ok(CpuProfile {
+    CpuProfile {
         categories,
         by_process,
         top: lines,
-    })
+    }
+}
+
+/// Profiles one runtime run with `perf record -e cpu-clock`.
+fn perf_profile(ctx: &Ctx) -> Result<CpuProfile> {
+    let data = ctx.work.join("runs").join("perf.data");
+    let out = ctx.work.join("runs").join("perf-out");
+    perf_record(ctx, &data, &out)?;
+    let profile = cpu_profile(perf_report(&data)?);
+    let _ = std::fs::remove_file(&data);
+    let _ = std::fs::remove_dir_all(&out);
+    Ok(profile)
+}
+
+/// Counters per round of each program of `short` (`r1` rounds) against `long` (`r2`), one
+/// row per repetition (at most three): wall, user and system microseconds, voluntary and
+/// involuntary switches.
+fn counter_diffs(
+    ctx: &Ctx,
+    short: &[Program],
+    long: &[Program],
+    (r1, r2): (u64, u64),
+) -> Result<BTreeMap<String, Vec<[f64; 5]>>> {
+    let reps = ctx.reps.min(3);
+    let mut diffs: BTreeMap<String, Vec<[f64; 5]>> = BTreeMap::new();
+    for rep in 0..reps {
+        let name = format!("profile counters rep {}", rep + 1);
+        eprintln!("{name}");
+        let list: Vec<Program> = short.iter().chain(long).cloned().collect();
+        let group = ctx.group(&name, || {
+            super::run_all(ctx, &rotated(&list, rep), ctx.setup(), false)
+        })?;
+        for label in short.iter().map(Program::label) {
+            if let Some(row) = counter_diff(&group, &label, r1, r2) {
+                diffs.entry(label).or_default().push(row);
+            }
+        }
+    }
+    Ok(diffs)
+}
+
+/// The counters per round of `label` in one group, from its runs of about `r1` and `r2`
+/// rounds, if both are there.
+fn counter_diff(group: &[Sample], label: &str, r1: u64, r2: u64) -> Option<[f64; 5]> {
+    let find = |rounds: u64| -> Option<&Sample> {
+        group
+            .iter()
+            .find(|s| s.program == label && (s.rounds as i64 - rounds as i64).abs() < 8)
+    };
+    let (Some(a), Some(b)) = (find(r1), find(r2)) else {
+        return None;
+    };
+    let dr = (b.rounds - a.rounds) as f64;
+    let d = |f: fn(&Sample) -> f64| (f(b) - f(a)) / dr;
+    Some([
+        1e6 * d(|s| s.loop_seconds),
+        1e6 * d(|s| s.usage.cpu_user_seconds),
+        1e6 * d(|s| s.usage.cpu_sys_seconds),
+        d(|s| s.usage.voluntary_switches as f64),
+        d(|s| s.usage.involuntary_switches as f64),
+    ])
+}
+
+/// System calls per round of program `label` by name (at least 0.05 per round) and their
+/// total, by the difference of two `strace` runs of 500 and 1500 rounds; empty and `None`
+/// when a run failed.
+fn syscalls_per_round(ctx: &Ctx, label: &str) -> (BTreeMap<String, f64>, Option<f64>) {
+    let (mut syscalls, mut syscalls_total) = (BTreeMap::new(), None);
+    let (s1, s2) = (500u64, 1500u64);
+    let count = |rounds: u64| -> Result<BTreeMap<String, f64>> {
+        let program = programs(ctx, rounds)?
+            .into_iter()
+            .find(|x| x.label() == label)
+            .expect("same list");
+        // A run slowed down by strace can miss a deadline; one retry.
+        strace_counts(ctx, &program).or_else(|_| strace_counts(ctx, &program))
+    };
+    let counted = match (count(s1), count(s2)) {
+        (Ok(a), Ok(b)) => Some((a, b)),
+        (Err(e), _) | (_, Err(e)) => {
+            eprintln!("  strace of {label} failed: {e:#}");
+            None
+        }
+    };
+    if let Some((a, b)) = counted {
+        let dr = (s2 - s1) as f64;
+        for (name, cb) in &b {
+            let per = (cb - a.get(name).copied().unwrap_or(0.0)) / dr;
+            if per >= 0.05 {
+                syscalls.insert(name.clone(), (per * 100.0).round() / 100.0);
+            }
+        }
+        syscalls_total = Some(syscalls.values().sum());
+    }
+    (syscalls, syscalls_total)
+}
+
+/// The CPU profile of the runtime when `perf` works (`None` if it does not or the profile
+/// failed), and whether it works.
+fn cpu_if_perf(ctx: &Ctx) -> (Option<CpuProfile>, bool) {
+    let perf = tool_works("perf", &["stat", "-e", "cpu-clock", "true"]);
+    let cpu = if perf {
+        eprintln!("profile: perf record of the runtime");
+        match perf_profile(ctx) {
+            Ok(p) => Some(p),
+            Err(e) => {
+                eprintln!("  perf profile failed: {e:#}");
+                None
+            }
+        }
+    } else {
+        None
+    };
+    (cpu, perf)
 }
 
 /// Runs figure 6.
@@ -343,72 +460,18 @@ pub fn run(ctx: &Ctx) -> Result<ProfileFigures> {
     let (r1, r2) = (2000u64, 8000u64);
     let short = programs(ctx, r1)?;
     let long = programs(ctx, r2)?;
-    let reps = ctx.reps.min(3);
-    let mut diffs: BTreeMap<String, Vec<[f64; 5]>> = BTreeMap::new();
-    for rep in 0..reps {
-        let name = format!("profile counters rep {}", rep + 1);
-        eprintln!("{name}");
-        let list: Vec<Program> = short.iter().chain(&long).cloned().collect();
-        let group = ctx.group(&name, || {
-            super::run_all(ctx, &rotated(&list, rep), ctx.setup(), false)
-        })?;
-        for label in short.iter().map(Program::label) {
-            let find = |rounds: u64| -> Option<&Sample> {
-                group
-                    .iter()
-                    .find(|s| s.program == label && (s.rounds as i64 - rounds as i64).abs() < 8)
-            };
-            let (Some(a), Some(b)) = (find(r1), find(r2)) else {
-                continue;
-            };
-            let dr = (b.rounds - a.rounds) as f64;
-            let d = |f: fn(&Sample) -> f64| (f(b) - f(a)) / dr;
-            diffs.entry(label).or_default().push([
-                1e6 * d(|s| s.loop_seconds),
-                1e6 * d(|s| s.usage.cpu_user_seconds),
-                1e6 * d(|s| s.usage.cpu_sys_seconds),
-                d(|s| s.usage.voluntary_switches as f64),
-                d(|s| s.usage.involuntary_switches as f64),
-            ]);
-        }
-    }
+    let diffs = counter_diffs(ctx, &short, &long, (r1, r2))?;
     let strace = tool_works("strace", &["-V"]);
     let mut per_round = Vec::new();
     for p in &short {
         let label = p.label();
         let Some(v) = diffs.get(&label) else { continue };
         let col = |i: usize| Stat::of(&v.iter().map(|x| x[i]).collect::<Vec<_>>());
-        let (mut syscalls, mut syscalls_total) = (BTreeMap::new(), None);
-        let (s1, s2) = (500u64, 1500u64);
-        let count = |rounds: u64| -> Result<BTreeMap<String, f64>> {
-            let program = programs(ctx, rounds)?
-                .into_iter()
-                .find(|x| x.label() == label)
-                .expect("same list");
-            // A run slowed down by strace can miss a deadline; one retry.
-            strace_counts(ctx, &program).or_else(|_| strace_counts(ctx, &program))
-        };
-        let counted = if strace {
-            match (count(s1), count(s2)) {
-                (Ok(a), Ok(b)) => Some((a, b)),
-                (Err(e), _) | (_, Err(e)) => {
-                    eprintln!("  strace of {label} failed: {e:#}");
-                    None
-                }
-            }
+        let (syscalls, syscalls_total) = if strace {
+            syscalls_per_round(ctx, &label)
         } else {
-            None
+            (BTreeMap::new(), None)
         };
-        if let Some((a, b)) = counted {
-            let dr = (s2 - s1) as f64;
-            for (name, cb) in &b {
-                let per = (cb - a.get(name).copied().unwrap_or(0.0)) / dr;
-                if per >= 0.05 {
-                    syscalls.insert(name.clone(), (per * 100.0).round() / 100.0);
-                }
-            }
-            syscalls_total = Some(syscalls.values().sum());
-        }
         if let (Some(wall_us), Some(user_us), Some(sys_us), Some(voluntary), Some(involuntary)) =
             (col(0), col(1), col(2), col(3), col(4))
         {
@@ -424,19 +487,7 @@ pub fn run(ctx: &Ctx) -> Result<ProfileFigures> {
             });
         }
     }
-    let perf = tool_works("perf", &["stat", "-e", "cpu-clock", "true"]);
-    let cpu = if perf {
-        eprintln!("profile: perf record of the runtime");
-        match perf_profile(ctx) {
-            Ok(p) => Some(p),
-            Err(e) => {
-                eprintln!("  perf profile failed: {e:#}");
-                None
-            }
-        }
-    } else {
-        None
-    };
+    let (cpu, perf) = cpu_if_perf(ctx);
     Ok(ProfileFigures {
         rounds: (r1, r2),
         per_round,
