@@ -19,6 +19,7 @@ use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
+use iceoryx2::service::port_factory::{event, publish_subscribe};
 use iceoryx2::service::Service;
 use std::fmt::Debug;
 use std::time::{Duration, Instant};
@@ -107,18 +108,32 @@ where
     }
 }
 
-/// Coordinator side; returns the wall time of the timed rounds and the agents' memory.
-pub fn coordinator<S: Service>(
-    plan: &Plan,
-    wait: Wait,
-    spawn: Spawn,
-) -> Result<(Duration, Vec<Memory>)>
-where
-    Listener<S>: FileDescriptorBased,
-{
-    dptco_iox::cleanup_run(&plan.run)?;
+/// A publish-subscribe service of payload `P` with user header `H`.
+type PubSub<S, P, H = ()> = publish_subscribe::PortFactory<S, P, H>;
+
+/// The services the coordinator creates before the agents start, in the order they are
+/// dropped.
+struct CoordinatorServices<S: Service> {
+    /// Only held open until the teardown: the agents open them by name.
+    #[expect(dead_code, reason = "held, never read")]
+    estimates: Vec<PubSub<S, [f64], EstimateHeader>>,
+    clock: PubSub<S, WireTick>,
+    clock_event: event::PortFactory<S>,
+    done: PubSub<S, Done>,
+    done_event: event::PortFactory<S>,
+}
+
+/// The coordinator's ports, in the order they are dropped.
+struct CoordinatorPorts<S: Service> {
+    ticks: Publisher<S, WireTick, ()>,
+    wake: Notifier<S>,
+    reports: Subscriber<S, Done, ()>,
+    woken: Listener<S>,
+}
+
+/// Creates the run's services on the coordinator's `node`, sized exactly for `plan`.
+fn create_services<S: Service>(node: &Node<S>, plan: &Plan) -> Result<CoordinatorServices<S>> {
     let n = plan.n();
-    let node = node::<S>(plan, "coordinator")?;
     let nodes = n + 1;
     let clock = node
         .service_builder(&name("rf/clock")?)
@@ -177,33 +192,75 @@ where
                 .map_err(ctx("create an estimate service"))?,
         );
     }
-    let ticks: Publisher<S, WireTick, ()> = clock
+    Ok(CoordinatorServices {
+        estimates,
+        clock,
+        clock_event,
+        done,
+        done_event,
+    })
+}
+
+/// Creates the coordinator's ports: the tick publisher and notifier, the report subscriber
+/// and listener.
+fn coordinator_ports<S: Service>(services: &CoordinatorServices<S>) -> Result<CoordinatorPorts<S>> {
+    let ticks: Publisher<S, WireTick, ()> = services
+        .clock
         .publisher_builder()
         .create()
         .map_err(ctx("clock publisher"))?;
-    let wake: Notifier<S> = clock_event
+    let wake: Notifier<S> = services
+        .clock_event
         .notifier_builder()
         .create()
         .map_err(ctx("clock notifier"))?;
-    let reports: Subscriber<S, Done, ()> = done
+    let reports: Subscriber<S, Done, ()> = services
+        .done
         .subscriber_builder()
         .buffer_size(BUFFER)
         .create()
         .map_err(ctx("done subscriber"))?;
-    let woken: Listener<S> = done_event
+    let woken: Listener<S> = services
+        .done_event
         .listener_builder()
         .create()
         .map_err(ctx("done listener"))?;
+    Ok(CoordinatorPorts {
+        ticks,
+        wake,
+        reports,
+        woken,
+    })
+}
+
+/// Coordinator side; returns the wall time of the timed rounds and the agents' memory.
+///
+/// After the set-up this is one straight sequence in the runtime coordinator's order
+/// (spawn, hello, connected, ready, the timed rounds, stop, teardown), kept in one place so
+/// that what is timed can be read off it.
+pub fn coordinator<S: Service>(
+    plan: &Plan,
+    wait: Wait,
+    spawn: Spawn,
+) -> Result<(Duration, Vec<Memory>)>
+where
+    Listener<S>: FileDescriptorBased,
+{
+    dptco_iox::cleanup_run(&plan.run)?;
+    let n = plan.n();
+    let node = node::<S>(plan, "coordinator")?;
+    let services = create_services(&node, plan)?;
+    let ports = coordinator_ports(&services)?;
 
     let send = |tick: WireTick| -> Result<()> {
-        ticks.send_copy(tick).map_err(ctx("send tick"))?;
-        wake.notify().map_err(ctx("notify tick"))?;
+        ports.ticks.send_copy(tick).map_err(ctx("send tick"))?;
+        ports.wake.notify().map_err(ctx("notify tick"))?;
         Ok(())
     };
     let collect = |kind: DoneKind, k: u64| -> Result<()> {
         let mut missing = n;
-        wait_until(&woken, wait, "the agents' reports", || {
-            while let Some(sample) = reports.receive().map_err(ctx("receive done"))? {
+        wait_until(&ports.woken, wait, "the agents' reports", || {
+            while let Some(sample) = ports.reports.receive().map_err(ctx("receive done"))? {
                 let d = *sample.payload();
                 if d.kind != kind as u32 || d.k != k || d.status != Done::STATUS_OK {
                     bail!("unexpected report {d:?} while collecting {kind:?} of round {k}");
@@ -231,18 +288,38 @@ where
     let memory = agents.memory();
     send(WireTick::stop(plan.rounds))?;
     agents.wait()?;
-    drop((ticks, wake, reports, woken, estimates));
-    drop((clock, clock_event, done, done_event, node));
+    drop((ports, services, node));
     dptco_iox::cleanup_run(&plan.run)?;
     Ok((wall, memory))
 }
 
-/// Agent side.
-pub fn agent<S: Service>(plan: &Plan, wait: Wait, index: usize) -> Result<()>
-where
-    Listener<S>: FileDescriptorBased,
-{
-    let node = node::<S>(plan, &format!("agent-{index}"))?;
+/// The services an agent opens, in the order they are dropped.
+struct AgentServices<S: Service> {
+    theirs: Vec<PubSub<S, [f64], EstimateHeader>>,
+    own: PubSub<S, [f64], EstimateHeader>,
+    done_event: event::PortFactory<S>,
+    done: PubSub<S, Done>,
+    clock_event: event::PortFactory<S>,
+    clock: PubSub<S, WireTick>,
+}
+
+/// An agent's ports, in the order they are dropped.
+struct AgentPorts<S: Service> {
+    subscribers: Vec<Subscriber<S, [f64], EstimateHeader>>,
+    publisher: Publisher<S, [f64], EstimateHeader>,
+    wake: Notifier<S>,
+    reports: Publisher<S, Done, ()>,
+    woken: Listener<S>,
+    ticks: Subscriber<S, WireTick, ()>,
+}
+
+/// Opens the services agent `index` uses on its `node`: the clock, the reports, its own
+/// estimates and its neighbours'.
+fn open_services<S: Service>(
+    node: &Node<S>,
+    plan: &Plan,
+    index: usize,
+) -> Result<AgentServices<S>> {
     let clock = node
         .service_builder(&name("rf/clock")?)
         .publish_subscribe::<WireTick>()
@@ -275,30 +352,48 @@ where
         .iter()
         .map(|&j| open_estimates(j))
         .collect::<Result<Vec<_>>>()?;
+    Ok(AgentServices {
+        theirs,
+        own,
+        done_event,
+        done,
+        clock_event,
+        clock,
+    })
+}
 
-    let ticks: Subscriber<S, WireTick, ()> = clock
+/// Creates an agent's ports, in the runtime's order: the tick subscriber and listener, the
+/// report publisher and notifier, its estimate publisher and one subscriber per neighbour.
+fn agent_ports<S: Service>(services: &AgentServices<S>, plan: &Plan) -> Result<AgentPorts<S>> {
+    let ticks: Subscriber<S, WireTick, ()> = services
+        .clock
         .subscriber_builder()
         .buffer_size(BUFFER)
         .create()
         .map_err(ctx("clock subscriber"))?;
-    let woken: Listener<S> = clock_event
+    let woken: Listener<S> = services
+        .clock_event
         .listener_builder()
         .create()
         .map_err(ctx("clock listener"))?;
-    let reports: Publisher<S, Done, ()> = done
+    let reports: Publisher<S, Done, ()> = services
+        .done
         .publisher_builder()
         .create()
         .map_err(ctx("done publisher"))?;
-    let wake: Notifier<S> = done_event
+    let wake: Notifier<S> = services
+        .done_event
         .notifier_builder()
         .create()
         .map_err(ctx("done notifier"))?;
-    let publisher: Publisher<S, [f64], EstimateHeader> = own
+    let publisher: Publisher<S, [f64], EstimateHeader> = services
+        .own
         .publisher_builder()
         .initial_max_slice_len(plan.dim)
         .create()
         .map_err(ctx("estimate publisher"))?;
-    let subscribers: Vec<Subscriber<S, [f64], EstimateHeader>> = theirs
+    let subscribers: Vec<Subscriber<S, [f64], EstimateHeader>> = services
+        .theirs
         .iter()
         .map(|s| {
             s.subscriber_builder()
@@ -307,6 +402,28 @@ where
                 .map_err(ctx("estimate subscriber"))
         })
         .collect::<Result<_>>()?;
+    Ok(AgentPorts {
+        subscribers,
+        publisher,
+        wake,
+        reports,
+        woken,
+        ticks,
+    })
+}
+
+/// Agent side.
+///
+/// After the set-up this is one straight sequence in the runtime agent's order (hello,
+/// connected, first estimate, ready, then per round: tick, read every neighbour, publish,
+/// report), kept in one place so that the measured round can be read off it.
+pub fn agent<S: Service>(plan: &Plan, wait: Wait, index: usize) -> Result<()>
+where
+    Listener<S>: FileDescriptorBased,
+{
+    let node = node::<S>(plan, &format!("agent-{index}"))?;
+    let services = open_services(&node, plan, index)?;
+    let ports = agent_ports(&services, plan)?;
 
     let agent = index as u32;
     let report = |kind: DoneKind, k: u64| -> Result<()> {
@@ -318,13 +435,16 @@ where
             kind: kind as u32,
             error_norm: 0.0,
         };
-        reports.send_copy(d).map_err(ctx("send done"))?;
-        wake.notify().map_err(ctx("notify done"))?;
+        ports.reports.send_copy(d).map_err(ctx("send done"))?;
+        ports.wake.notify().map_err(ctx("notify done"))?;
         Ok(())
     };
     let own_value = plan.value_of(index);
     let publish = |k: u64| -> Result<()> {
-        let mut sample = publisher.loan_slice_uninit(plan.dim).map_err(ctx("loan"))?;
+        let mut sample = ports
+            .publisher
+            .loan_slice_uninit(plan.dim)
+            .map_err(ctx("loan"))?;
         *sample.user_header_mut() = EstimateHeader { k, stage: 0, agent };
         sample
             .write_from_slice(&own_value)
@@ -333,8 +453,9 @@ where
         Ok(())
     };
     let next_tick = || {
-        wait_until(&woken, wait, "the next tick", || {
-            Ok(ticks
+        wait_until(&ports.woken, wait, "the next tick", || {
+            Ok(ports
+                .ticks
                 .receive()
                 .map_err(ctx("receive tick"))?
                 .map(|s| *s.payload()))
@@ -348,13 +469,13 @@ where
     }
     publish(0)?;
     report(DoneKind::Ready, 0)?;
-    let mut inputs = vec![vec![0.0; plan.dim]; subscribers.len()];
+    let mut inputs = vec![vec![0.0; plan.dim]; ports.subscribers.len()];
     loop {
         let tick = next_tick()?;
         if tick.kind != TickKind::Run as u32 {
             return Ok(());
         }
-        for (subscriber, slot) in subscribers.iter().zip(&mut inputs) {
+        for (subscriber, slot) in ports.subscribers.iter().zip(&mut inputs) {
             let sample = subscriber
                 .receive()
                 .map_err(ctx("receive estimate"))?
