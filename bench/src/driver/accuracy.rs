@@ -109,6 +109,13 @@ pub struct AccuracyFigures {
     pub samples: Vec<Sample>,
 }
 
+/// An agent's trajectory file, `agent-<id>.csv` (not the tick log `clock.csv`).
+fn is_trajectory(path: &Path) -> bool {
+    path.file_name()
+        .and_then(|n| n.to_str())
+        .is_some_and(|n| n.starts_with("agent-") && n.ends_with(".csv"))
+}
+
 /// First row (after the initial one) where the generator error is at most `TARGET`, with
 /// the smallest error seen and the row times; errors are `max_i |varpi_i - z*|`.
 fn first_hit(out: &Path) -> Result<(Option<usize>, f64, Vec<f64>)> {
@@ -122,7 +129,7 @@ fn first_hit(out: &Path) -> Result<(Option<usize>, f64, Vec<f64>)> {
     let mut files: Vec<PathBuf> = std::fs::read_dir(out)?
         .flatten()
         .map(|e| e.path())
-        .filter(|p| p.extension().is_some_and(|x| x == "csv"))
+        .filter(|p| is_trajectory(p))
         .collect();
     files.sort();
     if files.is_empty() {
