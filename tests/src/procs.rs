@@ -1,10 +1,12 @@
 //! Processes of a run under a test's control: [`Proc`] (a child whose output is collected
-//! by threads, killed on drop), [`RunGuard`] (kills what is left of a run on drop) and the
-//! pids of a run's processes.
+//! by threads, killed on drop), [`RunGuard`] (kills what is left of a run on drop), the pids
+//! of a run's processes, and a run's processes started by hand, without the launcher, over
+//! either transport ([`Link`]).
 
-use crate::{bin, pids_with, run_pids, try_signal, wait_until};
+use crate::{bin, pids_with, run_pids, try_signal, wait_until, LIMIT};
+use std::ffi::OsStr;
 use std::io::Read;
-use std::path::Path;
+use std::path::{Path, PathBuf};
 use std::process::{Child, Command, ExitStatus, Stdio};
 use std::sync::{Arc, Mutex};
 use std::thread::JoinHandle;
@@ -36,6 +38,7 @@ fn collect(stream: impl Read + Send + 'static, into: Arc<Mutex<String>>) -> Join
 }
 
 impl Proc {
+    /// Starts `command` with its stdin closed and its output collected.
     pub fn spawn(mut command: Command) -> Proc {
         let mut child = command
             .stdin(Stdio::null())
@@ -57,16 +60,41 @@ impl Proc {
         }
     }
 
+    /// The process id.
     pub fn pid(&self) -> i32 {
         self.child.id() as i32
     }
 
+    /// What the process wrote to stdout so far.
     pub fn stdout(&self) -> String {
         self.stdout.lock().unwrap().clone()
     }
 
+    /// What the process wrote to stderr so far.
     pub fn stderr(&self) -> String {
         self.stderr.lock().unwrap().clone()
+    }
+
+    /// Waits, at most [`LIMIT`], for a whole line of stdout that starts with `prefix`, and
+    /// returns it; panics with the process's stderr if none comes.
+    pub fn wait_line(&self, prefix: &str) -> String {
+        let mut line = None;
+        let found = wait_until(LIMIT, || {
+            let text = self.stdout();
+            line = text
+                .split_inclusive('\n')
+                .filter(|l| l.ends_with('\n'))
+                .map(str::trim_end)
+                .find(|l| l.starts_with(prefix))
+                .map(str::to_owned);
+            line.is_some()
+        });
+        assert!(
+            found,
+            "no line `{prefix}...` on stdout within {LIMIT:?}: {}",
+            self.stderr()
+        );
+        line.unwrap()
     }
 
     /// Waits, at most `limit`, until agent `id` has written more than `rows` rows of its
@@ -130,6 +158,7 @@ impl Drop for RunGuard {
     }
 }
 
+/// `coordinator launch --scenario .. --out .. --run .. --quiet extra..`.
 pub fn launch_command(scenario: &Path, out: &Path, run: &str, extra: &[&str]) -> Command {
     let mut command = Command::new(bin("coordinator"));
     command
@@ -155,4 +184,121 @@ pub fn coordinator_pid(run: &str) -> i32 {
     let pids = pids_with(&["run", "--run", run]);
     assert_eq!(pids.len(), 1, "exactly one coordinator process: {pids:?}");
     pids[0]
+}
+
+/// How the processes of a run started by hand reach each other.
+#[derive(Debug, Clone)]
+pub enum Link {
+    /// iceoryx2 on this host (the default transport).
+    Iceoryx2,
+    /// zenoh over TCP: the coordinator listens on `endpoint`, the agents connect to it, all
+    /// with the run key in `key`.
+    Zenoh {
+        /// `tcp/<address>:<port>`.
+        endpoint: String,
+        /// A run key file ([`key_file`]).
+        key: PathBuf,
+    },
+}
+
+impl Link {
+    /// zenoh on a free loopback port, with a new run key in `dir`.
+    pub fn zenoh(dir: &Path) -> Link {
+        Link::Zenoh {
+            endpoint: free_endpoint().0,
+            key: key_file(dir),
+        }
+    }
+
+    /// The port of a zenoh link.
+    pub fn port(&self) -> Option<u16> {
+        match self {
+            Link::Iceoryx2 => None,
+            Link::Zenoh { endpoint, .. } => endpoint.rsplit(':').next()?.parse().ok(),
+        }
+    }
+}
+
+/// `coordinator run` of `scenario` into `out` for run `run` over `link`, `extra` flags last.
+pub fn coordinator_command(
+    scenario: &Path,
+    out: &Path,
+    run: &str,
+    link: &Link,
+    extra: &[&str],
+) -> Command {
+    let mut command = Command::new(bin("coordinator"));
+    command.arg("run");
+    common_args(&mut command, scenario, out, run);
+    if let Link::Zenoh { endpoint, key } = link {
+        command
+            .args(["--transport", "zenoh", "--listen", endpoint, "--run-key"])
+            .arg(key);
+    }
+    command.args(extra);
+    command
+}
+
+/// `agent --id ID` of `scenario` into `out` for run `run` over `link`, `extra` flags last.
+pub fn agent_command(
+    scenario: &Path,
+    out: &Path,
+    run: &str,
+    id: u32,
+    link: &Link,
+    extra: &[&str],
+) -> Command {
+    let mut command = Command::new(bin("agent"));
+    command.args(["--id", &id.to_string()]);
+    common_args(&mut command, scenario, out, run);
+    if let Link::Zenoh { endpoint, key } = link {
+        command
+            .args(["--transport", "zenoh", "--connect", endpoint, "--run-key"])
+            .arg(key);
+    }
+    command.args(extra);
+    command
+}
+
+/// The flags every process of a run started by hand shares.
+fn common_args(command: &mut Command, scenario: &Path, out: &Path, run: &str) {
+    command
+        .arg("--scenario")
+        .arg(scenario)
+        .args([OsStr::new("--run"), OsStr::new(run), OsStr::new("--out")])
+        .arg(out);
+}
+
+/// Waits until a `coordinator run` says its services exist (iceoryx2) or its session is open
+/// (zenoh); panics with its stderr if it does not.
+pub fn wait_ready(coordinator: &Proc) {
+    coordinator.wait_line("dptco-services-ready");
+}
+
+/// An endpoint on loopback whose port was free a moment ago, and the port.
+pub fn free_endpoint() -> (String, u16) {
+    let socket = std::net::TcpListener::bind("127.0.0.1:0").expect("bind a loopback port");
+    let port = socket.local_addr().expect("its address").port();
+    (format!("tcp/127.0.0.1:{port}"), port)
+}
+
+/// A run key file in `dir`, written by `coordinator keygen`.
+pub fn key_file(dir: &Path) -> PathBuf {
+    std::fs::create_dir_all(dir).expect("create the key's directory");
+    let path = dir.join("run.key");
+    let o = crate::coordinator(&["keygen", "--out", path.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    path
+}
+
+/// Nothing of the run is left ([`assert_nothing_left`](crate::assert_nothing_left)) and,
+/// over zenoh, no session listens on its port any more.
+pub fn assert_nothing_left_over(run: &str, link: &Link, what: &str) {
+    crate::assert_nothing_left(run, what);
+    if let Some(port) = link.port() {
+        assert!(
+            std::net::TcpListener::bind(("127.0.0.1", port)).is_ok(),
+            "{what}: something still listens on the run's port {port}"
+        );
+    }
 }

@@ -15,14 +15,14 @@ fn example1() -> &'static [Run] {
     RUNS.get_or_init(|| {
         EXAMPLE1_EPS
             .iter()
-            .map(|&e| run(&scenario_dir("paper-example1"), &eps(e)))
+            .map(|&e| run(&scenario("paper-example1"), &eps(e)))
             .collect()
     })
 }
 
 #[test]
 fn example1_default_end_is_past_0_999_t() {
-    let scenario = load(&scenario_dir("paper-example1"), &Default::default());
+    let scenario = load(&scenario("paper-example1"), &Default::default());
     let h = scenario.horizon();
     let t_end = scenario.t_end();
     assert!(
@@ -110,9 +110,9 @@ fn example1_inputs_are_bounded_and_every_row_is_finite() {
 #[test]
 fn example1_estimates_do_not_depend_on_the_plants() {
     let closed = &example1()[0];
-    let dir = copy_scenario("paper-example1");
-    strip_plants(dir.path());
-    let open = run(dir.path(), &eps(EXAMPLE1_EPS[0]));
+    let dir = scenario_copy("paper-example1", "open-loop");
+    strip_plants(&dir);
+    let open = run(&dir, &eps(EXAMPLE1_EPS[0]));
     assert!(open
         .privates
         .iter()
@@ -146,7 +146,7 @@ struct Example2 {
 fn example2() -> &'static Example2 {
     static RUN: OnceLock<Example2> = OnceLock::new();
     RUN.get_or_init(|| {
-        let scenario = load(&scenario_dir("paper-example2"), &eps(1e-2));
+        let scenario = load(&scenario("paper-example2"), &eps(1e-2));
         let privates = scenario.load_all_private().expect("private files");
         let offsets: Vec<Vec<f64>> = privates
             .iter()

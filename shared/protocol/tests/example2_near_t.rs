@@ -21,7 +21,7 @@ struct NearT {
 }
 
 fn run_to(eps_end: f64) -> NearT {
-    let scenario = load(&scenario_dir("paper-example2"), &eps(eps_end));
+    let scenario = load(&scenario("paper-example2"), &eps(eps_end));
     let privates = scenario.load_all_private().expect("private files");
     let driven = drive(&scenario, &privates, |_| {});
     assert!(

@@ -8,20 +8,21 @@ mod common;
 
 use common::*;
 use dptco_engine::engine::Row;
+use std::path::{Path, PathBuf};
 
 const HORIZONS: [f64; 3] = [0.5, 1.0, 2.0];
 
 const EXAMPLE2_ALPHA: &str = "alpha = { family = \"power\", k = 10.0, p = 1.5 }";
 
 /// A scratch copy of a shipped scenario with the plants and controllers removed.
-fn objectives_only(name: &str) -> TempDir {
-    let dir = copy_scenario(name);
-    strip_plants(dir.path());
+fn objectives_only(name: &str) -> PathBuf {
+    let dir = scenario_copy(name, "objectives-only");
+    strip_plants(&dir);
     dir
 }
 
 /// Example 2's objectives with the generator gain `alpha = k mu`.
-fn example2_with_linear_alpha(k: f64) -> TempDir {
+fn example2_with_linear_alpha(k: f64) -> PathBuf {
     let dir = objectives_only("paper-example2");
     edit(
         &dir.join("scenario.toml"),
@@ -32,8 +33,8 @@ fn example2_with_linear_alpha(k: f64) -> TempDir {
 }
 
 /// Largest `varpi` error at `t0 + T (1 - eps)`, after checking the run got there.
-fn varpi_error(label: &str, dir: &TempDir, big_t: f64, eps: f64) -> f64 {
-    let r = run(dir.path(), &at(big_t, eps));
+fn varpi_error(label: &str, dir: &Path, big_t: f64, eps: f64) -> f64 {
+    let r = run(dir, &at(big_t, eps));
     assert!(r.sim.failure.is_none(), "{:?}", r.sim.failure);
     let t_end = big_t * (1.0 - eps);
     assert!(
@@ -90,7 +91,7 @@ fn example2_objectives_with_a_linear_alpha() {
     }
     // A four times smaller step gives the same error: it is the exact solution's.
     let fine = run(
-        dir.path(),
+        &dir,
         &dptco_formats::scenario::Overrides {
             eps: Some(1e-3),
             max_step: Some(0.025),
@@ -151,13 +152,13 @@ fn linear_alpha_error_does_not_depend_on_t() {
     for name in ["paper-example1", "quadratic-ring6"] {
         let dir = objectives_only(name);
         for eps in [1e-1, 1e-2, 1e-3] {
-            let base = run(dir.path(), &at(1.0, eps));
+            let base = run(&dir, &at(1.0, eps));
             assert!(matches!(
                 base.scenario.spec.gains.alpha,
                 dptco_engine::gains::GainFn::Linear { .. }
             ));
             for big_t in [0.5, 2.0] {
-                let other = run(dir.path(), &at(big_t, eps));
+                let other = run(&dir, &at(big_t, eps));
                 let (ea, eb) = (base.summary.max_varpi_error, other.summary.max_varpi_error);
                 assert!(
                     (ea - eb).abs() <= 1e-12,

@@ -24,16 +24,13 @@ mod common;
 use common::*;
 use dptco_engine::engine::{AgentEngine, Row};
 use dptco_protocol::simulate;
+use std::path::{Path, PathBuf};
 
 /// Example 1 with `qss_ratio` set in every private file (`None`: the default).
-fn example1_with_qss_ratio(ratio: Option<&str>) -> TempDir {
-    let dir = copy_scenario("paper-example1");
+fn example1_with_qss_ratio(ratio: Option<&str>) -> PathBuf {
+    let dir = scenario_copy("paper-example1", "qss");
     if let Some(q) = ratio {
-        edit_privates(
-            dir.path(),
-            "psi = 1.0",
-            &format!("psi = 1.0\nqss_ratio = {q}"),
-        );
+        edit_privates(&dir, "psi = 1.0", &format!("psi = 1.0\nqss_ratio = {q}"));
     }
     dir
 }
@@ -48,8 +45,8 @@ struct QssRun {
     rows: Vec<Vec<Row>>,
 }
 
-fn run_recording_switch(dir: &TempDir, eps_end: f64) -> QssRun {
-    let scenario = load(dir.path(), &eps(eps_end));
+fn run_recording_switch(dir: &Path, eps_end: f64) -> QssRun {
+    let scenario = load(dir, &eps(eps_end));
     let privates = scenario.load_all_private().expect("private files");
     let engines = simulate::build_engines(&scenario, &privates).expect("engines");
     assert!(
@@ -164,7 +161,7 @@ fn an_earlier_switch_changes_the_outputs_by_far_less_than_their_error() {
 
 #[test]
 fn the_default_run_ends_quasi_steady() {
-    let dir = scenario_dir("paper-example1");
+    let dir = scenario("paper-example1");
     let scenario = load(&dir, &Default::default());
     let privates = scenario.load_all_private().expect("private files");
     let mut quasi_steady_after_first_tick = None;
@@ -190,7 +187,7 @@ fn the_default_run_ends_quasi_steady() {
 
 #[test]
 fn loops_without_a_sliding_variable_are_never_quasi_steady() {
-    let scenario = load(&scenario_dir("quadratic-ring6"), &eps(1e-2));
+    let scenario = load(&scenario("quadratic-ring6"), &eps(1e-2));
     let privates = scenario.load_all_private().expect("private files");
     let driven = drive(&scenario, &privates, |engines| {
         assert!(engines.iter().all(|e| !e.is_quasi_steady()));

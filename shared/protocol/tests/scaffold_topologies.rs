@@ -12,7 +12,7 @@ use nalgebra::{DMatrix, DVector};
 const SEEDS: [u64; 2] = [1, 2024];
 
 fn shipped(name: &str) -> Topology {
-    topology::load(&topology_file(name)).unwrap_or_else(|e| panic!("{e}"))
+    topology::load(&topology(name)).unwrap_or_else(|e| panic!("{e}"))
 }
 
 /// `z* = (sum_i A_i)^{-1} sum_i A_i b_i` for `f_i = (z - b_i)' A_i (z - b_i)`.
@@ -41,7 +41,7 @@ fn scaffolded_scenarios_converge_on_every_topology() {
         let topology = shipped(name);
         for seed in SEEDS {
             let dir = scaffold(&topology, 2, seed);
-            let r = run(dir.path(), &Default::default());
+            let r = run(&dir, &Default::default());
             assert!(r.sim.failure.is_none(), "{name}: {:?}", r.sim.failure);
             assert_eq!(r.summary.t_reached, r.scenario.t_end());
             let z = closed_form_optimum(&r.privates);
@@ -87,7 +87,7 @@ fn scaffolded_gain_and_step_fit_the_graph() {
         let topology = shipped(name);
         for seed in SEEDS {
             let dir = scaffold(&topology, 2, seed);
-            let scenario = load(dir.path(), &Default::default());
+            let scenario = load(&dir, &Default::default());
             let privates = scenario.load_all_private().expect("private files");
             let z = closed_form_optimum(&privates);
             let slowest = slowest_rate(&scenario, &privates, &z);
@@ -125,7 +125,7 @@ fn scaffolding_is_reproducible_from_the_seed() {
     assert_eq!(a[0].0, "scenario.toml");
     // Three dimensions load and validate too.
     let dir = scaffold(&topology, 3, 5);
-    let scenario = load(dir.path(), &Default::default());
+    let scenario = load(&dir, &Default::default());
     assert_eq!(scenario.spec.dimension, 3);
     assert_eq!(
         scenario.load_all_private().expect("private files").len(),

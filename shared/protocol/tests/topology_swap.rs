@@ -7,7 +7,7 @@ use dptco_formats::scenario::{Overrides, Scenario, ScenarioError};
 
 fn with_topology(name: &str) -> Overrides {
     Overrides {
-        topology: Some(topology_file(name)),
+        topology: Some(topology(name)),
         ..Overrides::default()
     }
 }
@@ -26,13 +26,13 @@ fn expected_spectrum(name: &str) -> (f64, f64) {
 
 #[test]
 fn quadratic_ring6_runs_on_every_six_agent_topology() {
-    let dir = scenario_dir("quadratic-ring6");
+    let dir = scenario("quadratic-ring6");
     let base = run(&dir, &Overrides::default());
     let base_spectrum = base.scenario.topology.spectrum();
     let (mid, end) = (base.sim.ticks / 10, base.sim.ticks);
     for name in TOPOLOGIES_6 {
         let r = run(&dir, &with_topology(name));
-        assert_eq!(r.scenario.topology_file, topology_file(name));
+        assert_eq!(r.scenario.topology_file, topology(name));
         assert_eq!(r.scenario.topology.name(), name);
         let spectrum = r.scenario.topology.spectrum();
         let (l2, ln) = expected_spectrum(name);
@@ -95,8 +95,8 @@ fn quadratic_ring6_runs_on_every_six_agent_topology() {
 
 #[test]
 fn a_topology_with_another_agent_count_is_refused() {
-    let file = topology_file("ring24");
-    let err = Scenario::load(&scenario_dir("quadratic-ring6"), &with_topology("ring24"))
+    let file = topology("ring24");
+    let err = Scenario::load(&scenario("quadratic-ring6"), &with_topology("ring24"))
         .expect_err("a 24-agent topology for a 6-agent scenario");
     let message = err.to_string();
     assert!(

@@ -333,14 +333,37 @@ mod tests {
 
     #[test]
     fn hub_and_member_configurations_are_accepted() {
-        for role in [Role::Hub, Role::Member] {
+        // Each setting as the configuration holds it, in JSON.
+        let get = |config: &Config, key: &str| {
+            config
+                .get_json(key)
+                .unwrap_or_else(|e| panic!("{key}: {e}"))
+        };
+        let endpoint = r#"["tcp/127.0.0.1:7447"]"#;
+        for (role, mode, listen, connect, side, timeout) in [
+            (Role::Hub, r#""router""#, endpoint, "[]", "listen", LISTEN_TIMEOUT_MS),
+            (Role::Member, r#""client""#, "[]", endpoint, "connect", 3000),
+        ] {
             let spec = SessionSpec {
                 role,
                 endpoint: "tcp/127.0.0.1:7447",
                 lease: Duration::from_millis(1500),
                 timeout: Duration::from_secs(3),
             };
-            config_of(&spec).unwrap();
+            let config = config_of(&spec).unwrap();
+            assert_eq!(get(&config, "mode"), mode, "{role:?}");
+            assert_eq!(get(&config, "listen/endpoints"), listen, "{role:?}");
+            assert_eq!(get(&config, "connect/endpoints"), connect, "{role:?}");
+            // The side that listens or dials gives up after its timeout instead of retrying.
+            let exit = get(&config, &format!("{side}/exit_on_failure"));
+            assert_eq!(exit, "true", "{role:?}");
+            let ms = get(&config, &format!("{side}/timeout_ms"));
+            assert_eq!(ms, timeout.to_string(), "{role:?}");
+            // Scouting off: a run's members are exactly those given the endpoint.
+            for key in ["scouting/multicast/enabled", "scouting/gossip/enabled"] {
+                assert_eq!(get(&config, key), "false", "{role:?}: {key}");
+            }
+            assert_eq!(get(&config, "transport/link/tx/lease"), "1500", "{role:?}");
         }
     }
 }

@@ -96,33 +96,42 @@ fn spy(args: &Args) -> Result<bool, Box<dyn std::error::Error>> {
     let mut observer = Observer::attach(&args.run)?;
     println!("{ATTACHED} {} {}", args.run, observer.services().len());
     std::io::stdout().flush()?;
+    let seen = watch(&mut observer, Instant::now() + args.timeout)?;
+    write_recording(&args.out, &observer, &seen)?;
+    drop(observer);
+    println!("spy-done {} {} {}", args.run, seen.reason, seen.samples.len());
+    Ok(seen.reason == "stop")
+}
 
-    let deadline = Instant::now() + args.timeout;
-    let mut samples: Vec<ObservedSample> = Vec::new();
-    let mut drains: Vec<u64> = Vec::new();
+/// What the spy saw of a run.
+struct Seen {
+    /// Every sample, in the order taken.
+    samples: Vec<ObservedSample>,
+    /// For each sample, the number of the drain that took it.
+    drains: Vec<u64>,
+    /// The ports of every service, listed at the first round's tick.
+    ports: Option<Vec<PortInfo>>,
+    /// How the run ended: `stop`, `abort`, `coordinator gone` or `timeout`.
+    reason: &'static str,
+}
+
+/// Takes every sample until the run's last tick, its coordinator is gone or `deadline`.
+fn watch(observer: &mut Observer, deadline: Instant) -> Result<Seen, Box<dyn std::error::Error>> {
+    let mut seen = Seen {
+        samples: Vec::new(),
+        drains: Vec::new(),
+        ports: None,
+        reason: "",
+    };
     let mut drain = 0u64;
-    let mut ports: Option<Vec<PortInfo>> = None;
     let mut next_check = Instant::now() + LIVENESS_PERIOD;
     let mut coordinator_gone = false;
-    let reason = loop {
-        let start = samples.len();
-        observer.drain(&mut samples)?;
-        drains.resize(samples.len(), drain);
+    seen.reason = loop {
+        let start = seen.samples.len();
+        observer.drain(&mut seen.samples)?;
+        seen.drains.resize(seen.samples.len(), drain);
         drain += 1;
-        let mut end = None;
-        for sample in &samples[start..] {
-            if let WireMessage::Tick(tick) = &sample.message {
-                match tick.kind() {
-                    Some(TickKind::Run | TickKind::RunTick) if ports.is_none() => {
-                        ports = Some(observer.ports()?)
-                    }
-                    Some(TickKind::Stop) => end = Some("stop"),
-                    Some(TickKind::Abort) => end = Some("abort"),
-                    _ => (),
-                }
-            }
-        }
-        if let Some(end) = end {
+        if let Some(end) = last_tick(observer, &seen.samples[start..], &mut seen.ports)? {
             break end;
         }
         let now = Instant::now();
@@ -148,23 +157,54 @@ fn spy(args: &Args) -> Result<bool, Box<dyn std::error::Error>> {
         observer.wait(deadline.min(next_check).saturating_duration_since(now))?;
     };
     // Nothing is sent after the last tick, but take what is still buffered.
-    observer.drain(&mut samples)?;
-    drains.resize(samples.len(), drain);
+    observer.drain(&mut seen.samples)?;
+    seen.drains.resize(seen.samples.len(), drain);
+    Ok(seen)
+}
 
-    let file = std::fs::File::create(&args.out)
-        .map_err(|e| format!("cannot create {}: {e}", args.out.display()))?;
+/// Looks at newly taken samples: lists the ports at the first round's tick (into `ports`)
+/// and returns how the run ended if one of them is its last tick.
+fn last_tick(
+    observer: &Observer,
+    samples: &[ObservedSample],
+    ports: &mut Option<Vec<PortInfo>>,
+) -> Result<Option<&'static str>, Box<dyn std::error::Error>> {
+    let mut end = None;
+    for sample in samples {
+        if let WireMessage::Tick(tick) = &sample.message {
+            match tick.kind() {
+                Some(TickKind::Run | TickKind::RunTick) if ports.is_none() => {
+                    *ports = Some(observer.ports()?)
+                }
+                Some(TickKind::Stop) => end = Some("stop"),
+                Some(TickKind::Abort) => end = Some("abort"),
+                _ => (),
+            }
+        }
+    }
+    Ok(end)
+}
+
+/// Writes what the spy saw as JSON lines: services, ports, publishers, samples, the end.
+fn write_recording(
+    out: &std::path::Path,
+    observer: &Observer,
+    seen: &Seen,
+) -> Result<(), Box<dyn std::error::Error>> {
+    let file =
+        std::fs::File::create(out).map_err(|e| format!("cannot create {}: {e}", out.display()))?;
     let mut w = std::io::BufWriter::new(file);
     let services = observer.services();
     for service in services {
         write_line(&mut w, &service_record(service))?;
     }
-    for port in ports.iter().flatten() {
+    for port in seen.ports.iter().flatten() {
         write_line(&mut w, &port_record("port", port))?;
     }
     for port in observer.publishers() {
         write_line(&mut w, &port_record("publisher", port))?;
     }
-    for (sample, drain) in samples.iter().zip(&drains) {
+    for (sample, drain) in seen.samples.iter().zip(&seen.drains) {
         let mut record = sample_record(&services[sample.service], sample);
         record["drain"] = json!(drain);
         write_line(&mut w, &record)?;
@@ -174,14 +214,12 @@ fn spy(args: &Args) -> Result<bool, Box<dyn std::error::Error>> {
         &json!({
             "record": "end",
             "run": observer.run_id(),
-            "reason": reason,
-            "samples": samples.len(),
+            "reason": seen.reason,
+            "samples": seen.samples.len(),
         }),
     )?;
     w.flush()?;
-    drop(observer);
-    println!("spy-done {} {reason} {}", args.run, samples.len());
-    Ok(reason == "stop")
+    Ok(())
 }
 
 fn write_line(w: &mut impl Write, record: &Value) -> std::io::Result<()> {

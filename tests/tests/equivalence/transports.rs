@@ -1,7 +1,7 @@
 //! The multi-process runtime performs the same floating-point operations as the in-process
 //! simulator: every agent's trajectory file is identical to the last bit (which implies the
 //! required agreement within 1e-12), over iceoryx2 and over zenoh (TCP on loopback; across
-//! network namespaces in `zenoh_hosts.rs`).
+//! network namespaces in `hosts.rs`).
 
 use dptco_tests::*;
 use std::path::Path;

@@ -12,12 +12,14 @@
 //!
 //! `PROPTEST_CASES` sets the number of cases (default 256 per property).
 
-mod common;
+#[allow(dead_code)]
+#[path = "../../../tests/src/files.rs"]
+mod files;
 
-use common::{scenario_dir, TempDir};
 use dptco_engine::objective::Objective;
 use dptco_formats::scenario::{self, Overrides, PrivateSpec, PublicSpec, Scenario, MAX_TICKS};
 use dptco_formats::topology::{self, Topology, MAX_AGENTS};
+use files::{scenario, scenario_copy, topology, TempDir};
 use nalgebra::DMatrix;
 use proptest::prelude::*;
 use proptest::test_runner::FileFailurePersistence;
@@ -569,7 +571,7 @@ fn check_public_text(text: &str) -> Result<(), TestCaseError> {
     }
     // The whole load, with the ring of six, in a scratch directory.
     let dir = TempDir::new("prop-public");
-    let topology = common::topology_file("ring6");
+    let topology = topology("ring6");
     let text = text.replace("TOPOLOGY", topology.to_str().unwrap());
     std::fs::write(dir.path().join("scenario.toml"), &text).unwrap();
     match Scenario::load(dir.path(), &Overrides::default()) {
@@ -608,7 +610,7 @@ fn check_public_text(text: &str) -> Result<(), TestCaseError> {
 
 /// The shipped quadratic ring scenario, loaded once per test.
 fn quadratic_ring6() -> Scenario {
-    Scenario::load(&scenario_dir("quadratic-ring6"), &Overrides::default()).expect("shipped")
+    Scenario::load(&scenario("quadratic-ring6"), &Overrides::default()).expect("shipped")
 }
 
 proptest! {
@@ -644,14 +646,14 @@ proptest! {
 /// overflows before `t_end` gave a schedule with infinite steps; it is now refused.
 #[test]
 fn a_natural_clock_that_overflows_is_refused() {
-    let dir = common::copy_scenario("quadratic-ring6");
+    let dir = scenario_copy("quadratic-ring6", "properties");
     let file = dir.join("scenario.toml");
-    common::edit(
+    files::edit(
         &file,
         "alpha = { family = \"linear\", k = 30.0 }",
         "alpha = { family = \"power\", k = 1e300, p = 9.3 }",
     );
-    let err = Scenario::load(dir.path(), &Overrides::default()).expect_err("refused");
+    let err = Scenario::load(&dir, &Overrides::default()).expect_err("refused");
     let message = err.to_string();
     assert!(
         message.contains("field `gains.alpha`") && message.contains("overflows"),
@@ -662,9 +664,9 @@ fn a_natural_clock_that_overflows_is_refused() {
 /// An `eps` below the rounding of `t0 + T` would end the run where `mu` is infinite.
 #[test]
 fn an_end_that_rounds_to_the_prescribed_time_is_refused() {
-    let dir = common::copy_scenario("quadratic-ring6");
-    common::edit(&dir.join("scenario.toml"), "eps = 1e-3", "eps = 1e-300");
-    let err = Scenario::load(dir.path(), &Overrides::default()).expect_err("refused");
+    let dir = scenario_copy("quadratic-ring6", "properties");
+    files::edit(&dir.join("scenario.toml"), "eps = 1e-3", "eps = 1e-300");
+    let err = Scenario::load(&dir, &Overrides::default()).expect_err("refused");
     let message = err.to_string();
     assert!(
         message.contains("field `end.eps`") && message.contains("rounds to t0 + T"),
@@ -685,7 +687,7 @@ fn a_vanishing_gain_is_refused() {
         panic!("{e}");
     }
     let dir = TempDir::new("vanishing-gain");
-    let topology = common::topology_file("ring6");
+    let topology = topology("ring6");
     let text = text.replace("TOPOLOGY", topology.to_str().unwrap());
     std::fs::write(dir.path().join("scenario.toml"), &text).unwrap();
     let err = Scenario::load(dir.path(), &Overrides::default())

@@ -1,9 +1,12 @@
 //! Bad input that only the whole scenario reveals, refused by the pre-flight of
 //! `coordinator launch` (and by `coordinator simulate`) before any process starts: a
-//! generator step outside the scheme's stability region (an edge weight of `1e300`), and a
-//! topology whose agent ids are not the scenario's agents. An agent started alone refuses
-//! the second as well; it cannot see the first (it knows neither `lambda_N` nor the other
-//! agents' Hessians), so a run without the pre-flight still fails at its first tick.
+//! generator step outside the scheme's stability region (an edge weight of `1e300`, or one
+//! agent's objective too stiff), and a topology whose agent ids are not the scenario's
+//! agents. An agent started alone refuses the second as well; it cannot see the first (it
+//! knows neither `lambda_N` nor the other agents' Hessians), so a run without the pre-flight
+//! still fails at its first tick (or, for the stiff agent, mid-run: the `non-finite` fault of
+//! `faults/matrix.rs`). Without the pre-flight (`launch --no-preflight`) each agent still
+//! refuses its own bad file, and the run stops naming it.
 
 use dptco_tests::*;
 use std::path::{Path, PathBuf};
@@ -171,4 +174,45 @@ fn topology_ids_that_are_not_the_scenarios_agents_are_named_with_both_lists() {
     let stderr = assert_refused(&o, "agent 9 alone", &out, &run, &words);
     assert!(stderr.starts_with("agent 9: error: "), "{stderr}");
     remove_scratch(&[&out, &topology]);
+}
+
+/// Agent 3's objective too stiff for the step ([`stiff_scenario`]): the pre-flight refuses the
+/// step, naming `schedule.max_step` and the stability region, before any process starts.
+#[test]
+fn an_objective_too_stiff_for_the_step_is_refused_by_the_preflight() {
+    let dir = stiff_scenario("preflight-stiff");
+    let out = scratch("preflight-stiff").join("out");
+    let run = run_id("stiff");
+    let o = launch(&dir, &out, &run, &["--quiet"]);
+    assert_refused(
+        &o,
+        "agent 3 too stiff",
+        &out,
+        &run,
+        &["field `schedule.max_step`", "stability region"],
+    );
+}
+
+#[test]
+fn without_preflight_an_agent_refuses_its_own_bad_file_and_the_run_stops_naming_it() {
+    let dir = scenario_copy("quadratic-ring6", "nopre-bad");
+    let file = dir.join("private/agent-4.toml");
+    edit(&file, "family = \"quadratic\"", "family = \"cubic\"");
+    let out = scratch("nopre-bad-out").join("out");
+    let run = run_id("nopre-bad");
+    let o = launch(&dir, &out, &run, &["--no-preflight", "--quiet"]);
+    let stderr = String::from_utf8_lossy(&o.stderr);
+    assert!(!o.status.success(), "the run must fail: {stderr}");
+    // The agent itself refused its file, as bad input, naming the file and the problem.
+    let agent_line = format!("[agent 4] agent 4: error: {}", file.display());
+    assert!(stderr.contains(&agent_line), "{stderr}");
+    assert!(stderr.contains("unknown variant `cubic`"), "{stderr}");
+    assert!(
+        stderr.contains("agent 4 failed (exit status: 2)"),
+        "{stderr}"
+    );
+    // The pre-flight really was skipped: the coordinator and the other agents had started.
+    assert!(stderr.contains("[coordinator]"), "{stderr}");
+    // Nothing is left: no process, no shared memory, no iceoryx2 files.
+    assert_nothing_left(&run, "after the refused agent");
 }

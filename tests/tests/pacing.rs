@@ -7,20 +7,15 @@
 //!
 //! No assertion here is about speed: a tick's release is compared with its own due time, and
 //! lateness is inferred only from lower bounds (a sleep lasts at least as long as asked).
+//! One paced run at a time ([`serial`]): they sleep, and share the machine's cores with
+//! nothing else here. A bad pace or late policy: `bad_input/runtime.rs`; faults of paced runs:
+//! `faults/matrix.rs`.
 
 use dptco_formats::clock_log::{read_clock_log, CLOCK_LOG_FILE};
 use dptco_tests::*;
 use dptco_wire::pace::TickTiming;
 use serde_json::Value;
 use std::path::Path;
-use std::sync::{Mutex, MutexGuard};
-
-static SERIAL: Mutex<()> = Mutex::new(());
-
-/// One paced run at a time: they sleep, and share the machine's cores with nothing else here.
-fn serial() -> MutexGuard<'static, ()> {
-    SERIAL.lock().unwrap_or_else(|e| e.into_inner())
-}
 
 /// The injected stage delay of the slowed runs, in microseconds.
 const DELAY_US: u64 = 1_000;
@@ -265,25 +260,6 @@ fn the_deadline_policy_stops_a_late_run_cleanly_at_its_first_late_tick() {
 }
 
 #[test]
-fn a_bad_pace_is_refused_naming_the_flag() {
-    let out = scratch("pace-bad");
-    let run = run_id("badpace");
-    let o = launch(
-        &scenario("quadratic-ring6"),
-        &out,
-        &run,
-        &["--pace", "realtime:fast"],
-    );
-    let stderr = String::from_utf8_lossy(&o.stderr);
-    assert_eq!(o.status.code(), Some(2), "{stderr}");
-    assert!(
-        stderr.contains("--pace") && stderr.contains("realtime:SPEED"),
-        "{stderr}"
-    );
-    assert_nothing_left(&run, "after a refused pace");
-}
-
-#[test]
 fn a_paced_run_over_zenoh_releases_no_tick_early_and_matches_the_simulator() {
     let _serial = serial();
     let out = scratch("pace-zenoh");
@@ -311,21 +287,4 @@ fn a_paced_run_over_zenoh_releases_no_tick_early_and_matches_the_simulator() {
     let sim = scratch("pace-zenoh-sim");
     simulate(&scenario("quadratic-ring6"), &sim, &["--eps", "0.05"]);
     assert_bit_identical(&sim, &out);
-}
-
-#[test]
-fn an_unknown_late_policy_is_refused_naming_the_file_and_the_choices() {
-    let dir = scenario_copy("quadratic-ring6", "pace-bad-policy");
-    let file = dir.join("scenario.toml");
-    let text = std::fs::read_to_string(&file).unwrap();
-    std::fs::write(&file, format!("{text}\n[runtime]\non_late = \"stop\"\n")).unwrap();
-    let out = scratch("pace-bad-policy-out");
-    let run = run_id("badpolicy");
-    let o = launch(&dir, &out, &run, &["--pace", "realtime"]);
-    let stderr = String::from_utf8_lossy(&o.stderr);
-    assert_eq!(o.status.code(), Some(2), "{stderr}");
-    for word in ["scenario.toml", "on_late", "`report`", "`deadline`"] {
-        assert!(stderr.contains(word), "`{word}` missing: {stderr}");
-    }
-    assert_nothing_left(&run, "after a refused late policy");
 }

@@ -10,30 +10,18 @@
 //!
 //! Every test also checks that nothing of the run is left (no process, no iceoryx2 file or
 //! shared memory: a zenoh run must not touch them) and that its namespaces are gone. The
-//! tests need root; without it they fail with a message saying so. They run one at a time:
-//! the liveness bound of the partition test should not depend on what else runs.
+//! tests need root; without it they fail with a message saying so. They run one at a time
+//! ([`serial`]): the liveness bound of the partition test should not depend on what else runs.
 
 use dptco_tests::netns::{keygen, Host, Hosts, NetRun};
 use dptco_tests::*;
 use std::path::Path;
-use std::sync::{Mutex, MutexGuard};
 use std::time::{Duration, Instant};
 
-/// Upper bound for a run to reach a point or to end; not a speed requirement.
-const LIMIT: Duration = Duration::from_secs(120);
 /// The lease of the partition test's scenario copy (`[runtime] zenoh_lease_ms`).
 const LEASE: Duration = Duration::from_millis(1000);
 /// The partition test's liveness bound: every process exits within this after the cut.
 const PARTITION_BOUND: Duration = Duration::from_secs(6);
-
-static SERIAL: Mutex<()> = Mutex::new(());
-
-fn serial() -> MutexGuard<'static, ()> {
-    SERIAL.lock().unwrap_or_else(|e| e.into_inner())
-}
-
-/// The agent ids of the shipped six-agent scenarios.
-const IDS: [u32; 6] = [1, 2, 3, 4, 5, 6];
 
 /// Runs `scenario` over zenoh across three hosts with `extra` flags and checks every
 /// trajectory against `coordinator simulate` with the same flags, byte for byte; then

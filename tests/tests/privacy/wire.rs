@@ -30,16 +30,9 @@ use dptco_tests::*;
 use dptco_wire::message::{Done, DoneKind, EstimateHeader, PublicKey, TickKind, WireTick};
 use serde_json::Value;
 use std::collections::{BTreeMap, BTreeSet};
-use std::io::{BufRead, BufReader};
 use std::mem::{align_of, size_of, size_of_val};
 use std::path::{Path, PathBuf};
-use std::process::{Child, Command, ExitStatus, Stdio};
-use std::sync::mpsc;
-use std::time::Duration;
-
-/// Upper bound for a process to reach a start-up step, so that a broken run fails instead of
-/// hanging. Not a speed requirement.
-const STARTUP_LIMIT: Duration = Duration::from_secs(120);
+use std::process::Command;
 
 /// Copies the shipped `quadratic-ring6` scenario under `root`, keeping the layout
 /// `scenarios/<name>/` next to `topologies/` so that the scenario's relative topology path
@@ -64,80 +57,11 @@ fn copy_scenario(root: &Path, with_private: bool) -> PathBuf {
     dest
 }
 
-/// A child process whose stdout lines arrive on a channel (read to the end, so the child never
-/// blocks on a full pipe) and whose stderr goes to a log file.
-struct Proc {
-    label: String,
-    child: Child,
-    lines: mpsc::Receiver<String>,
-    log: PathBuf,
-}
-
-impl Proc {
-    fn start(label: &str, program: &Path, args: &[&str], log: PathBuf) -> Proc {
-        let mut child = Command::new(program)
-            .args(args)
-            .stdin(Stdio::null())
-            .stdout(Stdio::piped())
-            .stderr(std::fs::File::create(&log).unwrap())
-            .spawn()
-            .unwrap_or_else(|e| panic!("cannot start {label}: {e}"));
-        let stdout = child.stdout.take().unwrap();
-        let (tx, lines) = mpsc::channel();
-        std::thread::spawn(move || {
-            for line in BufReader::new(stdout).lines().map_while(Result::ok) {
-                let _ = tx.send(line);
-            }
-        });
-        Proc {
-            label: label.to_owned(),
-            child,
-            lines,
-            log,
-        }
-    }
-
-    fn pid(&self) -> u32 {
-        self.child.id()
-    }
-
-    fn log_text(&self) -> String {
-        std::fs::read_to_string(&self.log).unwrap_or_default()
-    }
-
-    /// Waits for the first stdout line that starts with `prefix` and returns it.
-    fn wait_line(&self, prefix: &str) -> String {
-        loop {
-            match self.lines.recv_timeout(STARTUP_LIMIT) {
-                Ok(line) if line.starts_with(prefix) => return line,
-                Ok(_) => (),
-                Err(e) => panic!(
-                    "{} printed no {prefix:?} line ({e}); its log:\n{}",
-                    self.label,
-                    self.log_text()
-                ),
-            }
-        }
-    }
-
-    fn wait(&mut self) -> ExitStatus {
-        self.child.wait().unwrap()
-    }
-}
-
-/// Every process of the test; the ones still running when the test fails are killed by pid.
-#[derive(Default)]
-struct Procs(Vec<Proc>);
-
-impl Drop for Procs {
-    fn drop(&mut self) {
-        for p in &mut self.0 {
-            if let Ok(None) = p.child.try_wait() {
-                let _ = p.child.kill();
-                let _ = p.child.wait();
-            }
-        }
-    }
+/// `program` with `args`, its output collected ([`Proc`]).
+fn start(program: &Path, args: &[&str]) -> Proc {
+    let mut command = Command::new(program);
+    command.args(args);
+    Proc::spawn(command)
 }
 
 /// The spy's JSON lines, by record type.
@@ -297,13 +221,10 @@ fn the_masked_mode_adds_only_one_public_key_per_agent_before_the_first_tick() {
     check_the_wire(true);
 }
 
-/// The whole check, in the plain mode or the masked mode.
-/// The two tests run one after the other: each starts eight processes, and the spy must keep
-/// up with the run on a two-core machine.
-static SERIAL: std::sync::Mutex<()> = std::sync::Mutex::new(());
-
+/// The whole check, in the plain mode or the masked mode. One test at a time ([`serial`]):
+/// each starts eight processes, and the spy must keep up with the run on a two-core machine.
 fn check_the_wire(masked: bool) {
-    let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let _serial = serial();
     let mode: &[&str] = if masked {
         &["--privacy", "masked"]
     } else {
@@ -346,7 +267,9 @@ fn check_the_wire(masked: bool) {
     let out = dir.join("procs");
     let recording = dir.join("spy.jsonl");
     let (out_s, rec_s) = (out.to_str().unwrap(), recording.to_str().unwrap());
-    let mut procs = Procs::default();
+    // Every process of the test, with its label; those still running when the test fails
+    // are killed on drop.
+    let mut procs: Vec<(String, Proc)> = Vec::new();
     let mut coordinator_args = vec![
         "run",
         "--scenario",
@@ -360,21 +283,20 @@ fn check_the_wire(masked: bool) {
         "per-stage",
     ];
     coordinator_args.extend_from_slice(mode);
-    procs.0.push(Proc::start(
-        "coordinator",
-        &bin("coordinator"),
-        &coordinator_args,
-        dir.join("coordinator.log"),
+    procs.push((
+        "coordinator".to_owned(),
+        start(&bin("coordinator"), &coordinator_args),
     ));
-    let ready = procs.0[0].wait_line("dptco-services-ready");
+    let ready = procs[0].1.wait_line("dptco-services-ready");
     assert_eq!(ready, format!("dptco-services-ready {run}"));
-    procs.0.push(Proc::start(
-        "spy",
-        Path::new(env!("CARGO_BIN_EXE_spy")),
-        &["--run", &run, "--out", rec_s, "--timeout-secs", "600"],
-        dir.join("spy.log"),
+    procs.push((
+        "spy".to_owned(),
+        start(
+            Path::new(env!("CARGO_BIN_EXE_spy")),
+            &["--run", &run, "--out", rec_s, "--timeout-secs", "600"],
+        ),
     ));
-    let attached = procs.0[1].wait_line("spy-attached");
+    let attached = procs[1].1.wait_line("spy-attached");
     let key_services = if masked { n } else { 0 };
     assert_eq!(
         attached,
@@ -394,33 +316,25 @@ fn check_the_wire(masked: bool) {
             out_s,
         ];
         agent_args.extend_from_slice(mode);
-        procs.0.push(Proc::start(
-            &format!("agent {id}"),
-            &bin("agent"),
-            &agent_args,
-            dir.join(format!("agent-{id}.log")),
-        ));
+        procs.push((format!("agent {id}"), start(&bin("agent"), &agent_args)));
     }
-    for p in &mut procs.0 {
-        let status = p.wait();
+    for (label, p) in &mut procs {
+        let (status, stderr) = p.finish(LIMIT, label);
         assert!(
             status.success(),
-            "{} exited with {status}; its log:\n{}",
-            p.label,
-            p.log_text()
+            "{label} exited with {status}; its log:\n{stderr}"
         );
     }
     let pid_of: BTreeMap<String, u32> = procs
-        .0
         .iter()
         .enumerate()
-        .map(|(i, p)| {
+        .map(|(i, (_, p))| {
             let node = match i {
                 0 => COORDINATOR_NODE_NAME.to_owned(),
                 1 => OBSERVER_NODE_NAME.to_owned(),
                 _ => dptco_iox::agent_node_name(i - 2),
             };
-            (node, p.pid())
+            (node, p.pid() as u32)
         })
         .collect();
     drop(procs);

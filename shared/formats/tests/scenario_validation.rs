@@ -1,10 +1,12 @@
 //! Invalid scenario and private files are refused with a message naming the file and the
 //! field.
 
-mod common;
+#[allow(dead_code)]
+#[path = "../../../tests/src/files.rs"]
+mod files;
 
-use common::*;
 use dptco_formats::scenario::{Overrides, Scenario, ScenarioError};
+use files::*;
 use std::path::Path;
 
 /// Assert that `err`'s message names `file` and `field`, and contains each of `words`.
@@ -28,13 +30,13 @@ fn assert_names(err: &ScenarioError, file: &Path, field: &str, words: &[&str]) {
 }
 
 /// Load a scratch scenario that must be refused.
-fn refused(dir: &TempDir, overrides: &Overrides) -> ScenarioError {
-    Scenario::load(dir.path(), overrides).expect_err("the scenario must be refused")
+fn refused(dir: &Path, overrides: &Overrides) -> ScenarioError {
+    Scenario::load(dir, overrides).expect_err("the scenario must be refused")
 }
 
 /// Load every private file of a scratch scenario, which must be refused.
-fn privates_refused(dir: &TempDir) -> ScenarioError {
-    load(dir.path(), &Overrides::default())
+fn privates_refused(dir: &Path) -> ScenarioError {
+    load(dir, &Overrides::default())
         .load_all_private()
         .expect_err("the private files must be refused")
 }
@@ -42,21 +44,21 @@ fn privates_refused(dir: &TempDir) -> ScenarioError {
 #[test]
 fn the_unedited_copies_load() {
     for name in ["paper-example1", "paper-example2", "quadratic-ring6"] {
-        let dir = copy_scenario(name);
-        let scenario = load(dir.path(), &Overrides::default());
+        let dir = scenario_copy(name, "validation");
+        let scenario = load(&dir, &Overrides::default());
         assert_eq!(scenario.load_all_private().expect("private files").len(), 6);
     }
 }
 
 #[test]
 fn a_negative_prescribed_time_is_refused() {
-    let dir = copy_scenario("quadratic-ring6");
+    let dir = scenario_copy("quadratic-ring6", "validation");
     let file = dir.join("scenario.toml");
     edit(&file, "T = 1.0", "T = -1.0");
     let err = refused(&dir, &Overrides::default());
     assert_names(&err, &file, "`T`", &["positive"]);
     // The same value given as an override.
-    let dir = copy_scenario("quadratic-ring6");
+    let dir = scenario_copy("quadratic-ring6", "validation");
     let err = refused(
         &dir,
         &Overrides {
@@ -69,26 +71,26 @@ fn a_negative_prescribed_time_is_refused() {
 
 #[test]
 fn an_end_fraction_outside_zero_one_is_refused() {
-    let dir = copy_scenario("paper-example2");
+    let dir = scenario_copy("paper-example2", "validation");
     let file = dir.join("scenario.toml");
     edit(&file, "eps = 1e-3", "eps = 1.5");
     let err = refused(&dir, &Overrides::default());
     assert_names(&err, &file, "`end.eps`", &["1.5"]);
-    let dir = copy_scenario("paper-example2");
+    let dir = scenario_copy("paper-example2", "validation");
     let err = refused(&dir, &eps(0.0));
     assert_names(&err, &dir.join("scenario.toml"), "`end.eps`", &[]);
 }
 
 #[test]
 fn a_matrix_that_is_not_positive_definite_is_refused() {
-    let dir = copy_scenario("quadratic-ring6");
+    let dir = scenario_copy("quadratic-ring6", "validation");
     let file = dir.join("private/agent-1.toml");
     edit(
         &file,
         "a = [[2.0, 0.3], [0.3, 1.0]]",
         "a = [[1.0, 2.0], [2.0, 1.0]]",
     );
-    let scenario = load(dir.path(), &Overrides::default());
+    let scenario = load(&dir, &Overrides::default());
     let err = scenario.load_private(1).expect_err("a non-PD matrix");
     assert_names(&err, &file, "`objective.a`", &["positive definite"]);
     assert!(
@@ -100,7 +102,7 @@ fn a_matrix_that_is_not_positive_definite_is_refused() {
 
 #[test]
 fn an_asymmetric_matrix_is_refused() {
-    let dir = copy_scenario("paper-example2");
+    let dir = scenario_copy("paper-example2", "validation");
     let file = dir.join("private/agent-1.toml");
     edit(
         &file,
@@ -117,7 +119,7 @@ fn an_asymmetric_matrix_is_refused() {
 
 #[test]
 fn a_missing_private_file_is_refused() {
-    let dir = copy_scenario("quadratic-ring6");
+    let dir = scenario_copy("quadratic-ring6", "validation");
     let file = dir.join("private/agent-3.toml");
     std::fs::remove_file(&file).expect("remove a private file");
     let err = privates_refused(&dir);
@@ -137,7 +139,7 @@ fn a_missing_private_file_is_refused() {
 
 #[test]
 fn an_unknown_objective_family_is_refused() {
-    let dir = copy_scenario("quadratic-ring6");
+    let dir = scenario_copy("quadratic-ring6", "validation");
     let file = dir.join("private/agent-2.toml");
     edit(&file, "family = \"quadratic\"", "family = \"cubic\"");
     let err = privates_refused(&dir);
@@ -148,7 +150,7 @@ fn an_unknown_objective_family_is_refused() {
 #[test]
 fn a_dimension_mismatch_is_refused() {
     // The public dimension disagrees with every private file.
-    let dir = copy_scenario("quadratic-ring6");
+    let dir = scenario_copy("quadratic-ring6", "validation");
     edit(&dir.join("scenario.toml"), "dimension = 2", "dimension = 3");
     let err = privates_refused(&dir);
     assert_names(
@@ -158,7 +160,7 @@ fn a_dimension_mismatch_is_refused() {
         &["3x3"],
     );
     // One private vector has the wrong length.
-    let dir = copy_scenario("quadratic-ring6");
+    let dir = scenario_copy("quadratic-ring6", "validation");
     let file = dir.join("private/agent-4.toml");
     edit(&file, "b = [0.0, 2.5]", "b = [0.0, 2.5, 1.0]");
     assert_names(
@@ -167,7 +169,7 @@ fn a_dimension_mismatch_is_refused() {
         "`objective.b`",
         &["length 3"],
     );
-    let dir = copy_scenario("paper-example1");
+    let dir = scenario_copy("paper-example1", "validation");
     let file = dir.join("private/agent-5.toml");
     edit(&file, "varpi0 = [1.0, 1.0]", "varpi0 = [1.0]");
     assert_names(
@@ -177,7 +179,7 @@ fn a_dimension_mismatch_is_refused() {
         &["length 1"],
     );
     // The 2-link arm needs dimension 2.
-    let dir = copy_scenario("paper-example1");
+    let dir = scenario_copy("paper-example1", "validation");
     let file = dir.join("private/agent-2.toml");
     edit(
         &file,
@@ -189,10 +191,10 @@ fn a_dimension_mismatch_is_refused() {
 
 #[test]
 fn initial_p_must_sum_to_zero() {
-    let dir = copy_scenario("quadratic-ring6");
+    let dir = scenario_copy("quadratic-ring6", "validation");
     let file = dir.join("private/agent-1.toml");
     edit(&file, "p0 = [0.0, 0.0]", "p0 = [1.0, 0.0]");
-    let scenario = load(dir.path(), &Overrides::default());
+    let scenario = load(&dir, &Overrides::default());
     assert!(scenario.load_private(1).is_ok(), "one file alone is valid");
     let err = scenario
         .load_all_private()
@@ -217,14 +219,14 @@ fn a_generator_gain_that_is_not_class_k_infinity_is_refused() {
             ["mu^0", "K-infinity"],
         ),
     ] {
-        let dir = copy_scenario("paper-example1");
+        let dir = scenario_copy("paper-example1", "validation");
         let file = dir.join("scenario.toml");
         edit(&file, original, gain);
         let err = refused(&dir, &Overrides::default());
         assert_names(&err, &file, "`gains.alpha`", &words);
     }
     // Section V's alpha_x must be class K-infinity too; alpha_s = exp(mu) is allowed.
-    let dir = copy_scenario("paper-example1");
+    let dir = scenario_copy("paper-example1", "validation");
     let file = dir.join("scenario.toml");
     edit(
         &file,
@@ -241,7 +243,7 @@ fn a_generator_gain_that_is_not_class_k_infinity_is_refused() {
 
 #[test]
 fn a_controller_needing_a_missing_gain_is_refused() {
-    let dir = copy_scenario("paper-example2");
+    let dir = scenario_copy("paper-example2", "validation");
     let file = dir.join("scenario.toml");
     edit(
         &file,
@@ -256,7 +258,7 @@ fn a_controller_needing_a_missing_gain_is_refused() {
 #[test]
 fn a_quasi_steady_ratio_that_f64_resolves_is_refused() {
     for q in ["1.0", "1e12", "1e17"] {
-        let dir = copy_scenario("paper-example1");
+        let dir = scenario_copy("paper-example1", "validation");
         let file = dir.join("private/agent-2.toml");
         edit(&file, "psi = 1.0", &format!("psi = 1.0\nqss_ratio = {q}"));
         assert_names(
@@ -266,19 +268,17 @@ fn a_quasi_steady_ratio_that_f64_resolves_is_refused() {
             &["O(1/qss_ratio)", "2.2e-16", "1e18"],
         );
     }
-    let dir = copy_scenario("paper-example1");
+    let dir = scenario_copy("paper-example1", "validation");
     let file = dir.join("private/agent-2.toml");
     edit(&file, "psi = 1.0", "psi = 1.0\nqss_ratio = 1e18");
-    assert!(load(dir.path(), &Overrides::default())
-        .load_all_private()
-        .is_ok());
+    assert!(load(&dir, &Overrides::default()).load_all_private().is_ok());
 }
 
 /// A formation objective's `initial_output` must be the plant's `x0[0]`; left out, it is
 /// taken from it.
 #[test]
 fn an_initial_output_other_than_the_plants_x0_is_refused_and_a_missing_one_derived() {
-    let dir = copy_scenario("paper-example1");
+    let dir = scenario_copy("paper-example1", "validation");
     let file = dir.join("private/agent-1.toml");
     edit(
         &file,
@@ -297,7 +297,7 @@ fn an_initial_output_other_than_the_plants_x0_is_refused_and_a_missing_one_deriv
         ],
     );
 
-    let dir = copy_scenario("paper-example1");
+    let dir = scenario_copy("paper-example1", "validation");
     let file = dir.join("private/agent-1.toml");
     edit(&file, "initial_output = [1.0, 1.0]         # y(t0)\n", "");
     edit(
@@ -305,7 +305,7 @@ fn an_initial_output_other_than_the_plants_x0_is_refused_and_a_missing_one_deriv
         "x0 = [[1.0, 1.0], [1.0, 1.0]]",
         "x0 = [[1.5, 1.0], [1.0, 1.0]]",
     );
-    let scenario = load(dir.path(), &Overrides::default());
+    let scenario = load(&dir, &Overrides::default());
     let p = scenario.load_private(1).expect("derived from x0[0]");
     match p.objective {
         dptco_engine::objective::Objective::Formation { initial_output, .. } => {

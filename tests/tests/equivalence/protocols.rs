@@ -129,9 +129,8 @@ fn example2_over_zenoh_is_the_same_under_both_protocols() {
     );
 }
 
-/// `[runtime] protocol` in the scenario chooses the protocol, the `--protocol` flag overrides
-/// it, and an unknown value is refused naming the file and the choices, before any process
-/// starts.
+/// `[runtime] protocol` in the scenario chooses the protocol and the `--protocol` flag
+/// overrides it (an unknown value: `bad_input/runtime.rs`).
 #[test]
 fn the_scenario_chooses_the_protocol_and_the_flag_overrides_it() {
     let dir = scenario_copy("quadratic-ring6", "proto-scenario");
@@ -151,20 +150,6 @@ fn the_scenario_chooses_the_protocol_and_the_flag_overrides_it() {
         assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
         assert_eq!(summary(&out)["protocol"], expected, "{flags:?}");
     }
-    std::fs::write(&file, format!("{text}\n[runtime]\nprotocol = \"stage\"\n")).unwrap();
-    let out = scratch("proto-scenario-bad");
-    let run = run_id("pt-bad");
-    let o = launch(&dir, &out, &run, &["--quiet"]);
-    let stderr = String::from_utf8_lossy(&o.stderr);
-    assert_eq!(o.status.code(), Some(2), "{stderr}");
-    for word in ["scenario.toml", "protocol", "`per-stage`", "`per-tick`"] {
-        assert!(stderr.contains(word), "`{word}` missing: {stderr}");
-    }
-    assert_nothing_left(&run, "after a refused protocol");
-    let o = launch(&dir, &out, &run, &["--protocol", "stage"]);
-    let stderr = String::from_utf8_lossy(&o.stderr);
-    assert_eq!(o.status.code(), Some(2), "{stderr}");
-    assert!(stderr.contains("--protocol"), "{stderr}");
 }
 
 /// The two-stage and one-stage schemes too: a tick of Heun chains two stages, a tick of Euler

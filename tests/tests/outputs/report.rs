@@ -20,14 +20,6 @@ fn report(args: &[&str]) -> Output {
     coordinator(&all)
 }
 
-fn stdout(o: &Output) -> String {
-    String::from_utf8_lossy(&o.stdout).into_owned()
-}
-
-fn stderr(o: &Output) -> String {
-    String::from_utf8_lossy(&o.stderr).into_owned()
-}
-
 /// Width and height from the IHDR chunk, after checking the PNG signature.
 fn png_ihdr(bytes: &[u8]) -> (u32, u32) {
     assert!(bytes.len() > 33, "too short for a PNG");
@@ -188,8 +180,8 @@ fn example1_report_draws_figures_2_to_4_and_the_generator_error() {
     let out = example1("report-ex1");
     // No --scenario: the scenario directory recorded in summary.json is used.
     let o = report(&[out.to_str().unwrap()]);
-    assert!(o.status.success(), "report failed: {}", stderr(&o));
-    let text = stdout(&o);
+    assert!(o.status.success(), "report failed: {}", stderr_of(&o));
+    let text = stdout_of(&o);
     for col in ["agent", "final output", "target", "error", "peak |u|"] {
         assert!(text.contains(col), "table has no `{col}` column:\n{text}");
     }
@@ -256,7 +248,7 @@ fn example2_report_draws_the_adaptive_states() {
     let sc = scenario("paper-example2");
     simulate(&sc, &out, &["--eps", "1e-2"]);
     let o = report(&["--scenario", sc.to_str().unwrap(), out.to_str().unwrap()]);
-    assert!(o.status.success(), "report failed: {}", stderr(&o));
+    assert!(o.status.success(), "report failed: {}", stderr_of(&o));
     let dir = out.join("report");
     let fig5 = check_figure(&dir, ADAPTIVE);
     for label in ["θ_hat(t)", "‖x2(t)‖", "‖x3(t)‖", "agent 1", "log scale"] {
@@ -303,7 +295,7 @@ fn exact_zeros_on_a_log_axis_are_clamped_and_said_so() {
     std::fs::write(&path, lines.join("\n") + "\n").unwrap();
 
     let o = report(&[out.to_str().unwrap()]);
-    assert!(o.status.success(), "report failed: {}", stderr(&o));
+    assert!(o.status.success(), "report failed: {}", stderr_of(&o));
     let dir = out.join("report");
     let fig4 = check_figure(&dir, TRACKING);
     assert!(
@@ -325,9 +317,9 @@ fn a_scenario_that_does_not_match_the_run_is_refused() {
     let o = report(&["--scenario", other.to_str().unwrap(), out.to_str().unwrap()]);
     assert!(!o.status.success());
     assert!(
-        stderr(&o).contains("does not match the run"),
+        stderr_of(&o).contains("does not match the run"),
         "{}",
-        stderr(&o)
+        stderr_of(&o)
     );
     assert!(!out.join("report").join("report.md").exists());
 }
@@ -341,11 +333,15 @@ fn without_a_recorded_scenario_directory_report_asks_for_one() {
     std::fs::write(&path, serde_json::to_string_pretty(&s).unwrap()).unwrap();
     let o = report(&[out.to_str().unwrap()]);
     assert!(!o.status.success());
-    assert!(stderr(&o).contains("pass --scenario DIR"), "{}", stderr(&o));
+    assert!(
+        stderr_of(&o).contains("pass --scenario DIR"),
+        "{}",
+        stderr_of(&o)
+    );
     // Naming it works.
     let sc = scenario("paper-example1");
     let o = report(&["--scenario", sc.to_str().unwrap(), out.to_str().unwrap()]);
-    assert!(o.status.success(), "report failed: {}", stderr(&o));
+    assert!(o.status.success(), "report failed: {}", stderr_of(&o));
     assert!(out.join("report").join("report.md").exists());
 }
 

@@ -1,10 +1,10 @@
-//! Bad input through the real `coordinator launch` binary: every bad topology, scenario or
-//! private file is refused with a message that names the file, the field and the problem,
-//! with exit code 2, before any process of the run starts and before anything is created (no
-//! output directory, no shared memory of the run, no iceoryx2 files, no forwarded child log).
+//! Bad topology, scenario and private files through the real `coordinator launch` binary:
+//! each is refused with a message that names the file, the field and the problem, with exit
+//! code 2, before any process of the run starts and before anything is created (no output
+//! directory, no shared memory of the run, no iceoryx2 files, no forwarded child log).
 //!
 //! The library-level messages are unit-tested in `shared` (`topology` tests,
-//! `shared/protocol/tests/scenario_validation.rs`); these tests check what a user of the binary sees.
+//! `shared/formats/tests/scenario_validation.rs`); these tests check what a user of the binary sees.
 
 use dptco_tests::*;
 use std::os::unix::process::CommandExt;

@@ -1,52 +1,13 @@
-//! Leftovers of a launcher killed with SIGKILL: its processes exit by themselves, but the
-//! run's shared memory stays until `coordinator clean` (or the next `launch`) removes it.
-//! Neither touches a live run: one in progress beside the clean finishes with exactly the
-//! trajectories of the same scenario run alone.
-//!
-//! Both tests kill a launcher and look at what it left; a launch of the other test would
-//! clean that up first, so they run one at a time.
+//! What a crashed run leaves behind, and who removes it. A crashed run (every process killed
+//! with SIGKILL) leaves dead iceoryx2 nodes and shared memory; a launcher killed with
+//! SIGKILL leaves its run's shared memory (its processes exit by themselves). The next start
+//! with the same run id, `coordinator clean`, or the next `launch` of any run id removes
+//! them; neither touches a live run: one in progress beside the clean finishes with exactly
+//! the trajectories of the same scenario run alone.
 
 use dptco_tests::*;
-use std::fs::File;
-use std::path::{Path, PathBuf};
-use std::process::{Child, Command, Stdio};
-use std::sync::{Mutex, MutexGuard};
+use std::path::Path;
 use std::time::Duration;
-
-/// Upper bound for a run to reach a point or to end; not a speed requirement.
-const LIMIT: Duration = Duration::from_secs(120);
-
-/// The agent ids of `quadratic-ring6`.
-const IDS: [u32; 6] = [1, 2, 3, 4, 5, 6];
-
-static SERIAL: Mutex<()> = Mutex::new(());
-
-fn serial() -> MutexGuard<'static, ()> {
-    SERIAL.lock().unwrap_or_else(|e| e.into_inner())
-}
-
-/// Ends, on drop, every process still alive of the given runs (a failed assertion must not
-/// leave processes behind), by pid, and removes the runs' shared memory.
-struct RunGuard(Vec<String>);
-
-impl Drop for RunGuard {
-    fn drop(&mut self) {
-        for run in &self.0 {
-            for pid in run_pids(run) {
-                try_signal(pid, libc::SIGKILL);
-            }
-            wait_until(Duration::from_secs(5), || run_pids(run).is_empty());
-            let _ = dptco_iox::cleanup_run(run);
-        }
-    }
-}
-
-/// Every agent's trajectory file of an output directory, as text.
-fn trajectories(out: &Path) -> Vec<String> {
-    IDS.iter()
-        .map(|id| std::fs::read_to_string(out.join(format!("agent-{id}.csv"))).unwrap())
-        .collect()
-}
 
 /// Starts a launch of `quadratic-ring6` with a long schedule, waits until it writes rows,
 /// kills the launcher with SIGKILL and waits until its children are gone; returns what the
@@ -76,81 +37,90 @@ fn launch_and_kill_the_launcher(run: &str, out: &Path) -> Vec<String> {
 
 /// A run of `quadratic-ring6` started by hand, without a launcher (whose start-up clean would
 /// remove the dead run's leftovers before `coordinator clean` sees them): the coordinator,
-/// then the six agents once its services exist. Logs go to files in `logs`.
+/// then the six agents once its services exist.
 struct HandRun {
-    coordinator: Child,
-    agents: Vec<Child>,
-    logs: PathBuf,
+    coordinator: Proc,
+    agents: Vec<Proc>,
 }
 
 impl HandRun {
-    fn start(run: &str, out: &Path, logs: &Path, extra: &[&str]) -> HandRun {
+    fn start(run: &str, out: &Path, extra: &[&str]) -> HandRun {
         let quad = scenario("quadratic-ring6");
-        let log = |name: &str| File::create(logs.join(name)).expect("log file");
-        let common = |c: &mut Command| {
-            c.arg("--scenario")
-                .arg(&quad)
-                .args(["--run", run, "--out"])
-                .arg(out)
-                .args(extra)
-                .stdin(Stdio::null());
-        };
-        let mut command = Command::new(bin("coordinator"));
-        command.arg("run");
-        common(&mut command);
-        let coordinator = command
-            .stdout(log("coordinator.out"))
-            .stderr(log("coordinator.err"))
-            .spawn()
-            .expect("start the coordinator");
-        let ready = || {
-            std::fs::read_to_string(logs.join("coordinator.out"))
-                .unwrap_or_default()
-                .contains("dptco-services-ready")
-        };
-        assert!(
-            wait_until(LIMIT, ready),
-            "the coordinator of {run} did not create its services"
-        );
+        let link = Link::Iceoryx2;
+        let coordinator = Proc::spawn(coordinator_command(&quad, out, run, &link, extra));
+        wait_ready(&coordinator);
         let agents = IDS
             .iter()
-            .map(|id| {
-                let mut command = Command::new(bin("agent"));
-                command.args(["--id", &id.to_string()]);
-                common(&mut command);
-                command
-                    .stdout(log(&format!("agent-{id}.out")))
-                    .stderr(log(&format!("agent-{id}.err")))
-                    .spawn()
-                    .expect("start an agent")
-            })
+            .map(|&id| Proc::spawn(agent_command(&quad, out, run, id, &link, extra)))
             .collect();
         HandRun {
             coordinator,
             agents,
-            logs: logs.to_path_buf(),
         }
     }
 
     /// Whether the coordinator is still running.
     fn running(&mut self) -> bool {
-        matches!(self.coordinator.try_wait(), Ok(None))
+        self.coordinator.wait_for(Duration::ZERO).is_none()
     }
 
     /// Waits for every process; each must succeed.
     fn finish(mut self) {
-        let log = |name: &str| std::fs::read_to_string(self.logs.join(name)).unwrap_or_default();
-        let status = self.coordinator.wait().expect("wait for the coordinator");
-        assert!(status.success(), "coordinator: {}", log("coordinator.err"));
+        let (status, stderr) = self.coordinator.finish(LIMIT, "coordinator");
+        assert!(status.success(), "coordinator: {stderr}");
         for (agent, id) in self.agents.iter_mut().zip(IDS) {
-            let status = agent.wait().expect("wait for an agent");
-            assert!(
-                status.success(),
-                "agent {id}: {}",
-                log(&format!("agent-{id}.err"))
-            );
+            let (status, stderr) = agent.finish(LIMIT, "agent");
+            assert!(status.success(), "agent {id}: {stderr}");
         }
     }
+}
+
+/// A crashed run (launcher, coordinator and agents all killed with SIGKILL) leaves dead
+/// iceoryx2 nodes and shared memory under its run id; the next start with that id removes
+/// them and succeeds, with the results of a clean run, and leaves nothing behind.
+#[test]
+fn leftovers_of_a_crashed_run_are_cleaned_at_the_next_start() {
+    let _serial = serial();
+    let quad = scenario("quadratic-ring6");
+    let run = run_id("crashed");
+    let _guard = RunGuard(run.clone());
+    let out = scratch("crashed");
+    let mut launcher = Proc::spawn(launch_command(&quad, &out, &run, &["--max-step", "0.002"]));
+    launcher.wait_for_rows(&out, 1, 200, LIMIT);
+    // The launcher first, so that it cleans nothing; then every other process of the run.
+    signal(launcher.pid(), libc::SIGKILL);
+    for pid in run_pids(&run) {
+        try_signal(pid, libc::SIGKILL);
+    }
+    launcher.finish(LIMIT, "launcher");
+    assert!(
+        wait_until(LIMIT, || run_pids(&run).is_empty()),
+        "processes of the crashed run are still alive"
+    );
+    let stale = dptco_iox::leftover_files(&run);
+    assert!(
+        !shm_entries(&run).is_empty(),
+        "the crash left no shared memory"
+    );
+    assert!(
+        stale
+            .iter()
+            .any(|p| p.to_string_lossy().contains("/nodes/")),
+        "the crash left no stale node: {stale:?}"
+    );
+    eprintln!("the crashed run left {} files", stale.len());
+
+    let again = scratch("crashed-again");
+    let o = launch(&quad, &again, &run, &["--quiet"]);
+    assert!(
+        o.status.success(),
+        "the next start must clean up and succeed: {}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    let clean = scratch("crashed-reference");
+    simulate(&quad, &clean, &[]);
+    assert_eq!(trajectories(&again), trajectories(&clean));
+    assert_nothing_left(&run, "after the next start");
 }
 
 #[test]
@@ -158,15 +128,14 @@ fn clean_removes_a_killed_launchers_leftovers_and_leaves_a_live_run_untouched() 
     let _serial = serial();
     let dead = run_id("cleandead");
     let live = run_id("cleanlive");
-    let _guard = RunGuard(vec![dead.clone(), live.clone()]);
+    let _guards = [RunGuard(dead.clone()), RunGuard(live.clone())];
     let base = scratch("clean");
     let left = launch_and_kill_the_launcher(&dead, &base.join("dead"));
 
     // A live run beside it, in progress when the clean runs.
-    let (out, logs) = (base.join("live"), base.join("logs"));
-    std::fs::create_dir_all(&logs).unwrap();
+    let out = base.join("live");
     let steps = ["--max-step", "0.01"];
-    let mut run = HandRun::start(&live, &out, &logs, &steps);
+    let mut run = HandRun::start(&live, &out, &steps);
     assert!(
         wait_until(LIMIT, || rows_written(&out, 1) > 100),
         "the live run did not start"
@@ -229,7 +198,7 @@ fn launch_removes_a_killed_launchers_leftovers_at_start_and_logs_it() {
     let _serial = serial();
     let dead = run_id("launchdead");
     let next = run_id("launchnext");
-    let _guard = RunGuard(vec![dead.clone(), next.clone()]);
+    let _guards = [RunGuard(dead.clone()), RunGuard(next.clone())];
     let base = scratch("clean-launch");
     launch_and_kill_the_launcher(&dead, &base.join("dead"));
 

@@ -25,9 +25,7 @@ use std::path::Path;
 const SCENARIO: &str = "quadratic-scalar-ring6";
 
 fn load() -> (Scenario, Vec<PrivateSpec>) {
-    let scn = Scenario::load(&scenario(SCENARIO), &Overrides::default()).unwrap();
-    let privates = scn.load_all_private().unwrap();
-    (scn, privates)
+    load_all(&scenario(SCENARIO), &Overrides::default())
 }
 
 /// A recorded multi-process run of the scenario with extra flags.
@@ -124,6 +122,7 @@ fn ticks(rec: &Recording) -> usize {
 
 #[test]
 fn plain_mode_the_global_observer_reconstructs_and_the_coordinator_and_a_neighbour_do_not() {
+    let _serial = serial();
     let (scn, privates) = load();
     let topo = &scn.topology;
     let (out, rec) = recorded_run("attack-plain", &[]);
@@ -286,6 +285,7 @@ fn topo_file_abs(scn: &Scenario) -> std::path::PathBuf {
 
 #[test]
 fn masked_mode_keeps_the_optimum_and_the_rounds_and_shifts_every_b_by_its_mask() {
+    let _serial = serial();
     let (scn, privates) = load();
     let n = scn.topology.n();
     let m = scn.spec.dimension;

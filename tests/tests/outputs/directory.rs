@@ -9,38 +9,27 @@
 //! | two agents with one id, an agent of another run | `agents_of_another_run_or_with_a_taken_id_are_refused` |
 //!
 //! No timing assertions: every wait is bounded by a generous limit so that a broken run fails
-//! the test instead of hanging it. The tests run one at a time (two cores).
+//! the test instead of hanging it. The tests of this file run one at a time ([`serial`]).
 
 use dptco_tests::*;
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output, Stdio};
-use std::sync::{Mutex, MutexGuard};
-use std::time::Duration;
-
-/// Upper bound for a run to reach a point or to end; not a speed requirement.
-const LIMIT: Duration = Duration::from_secs(120);
 
 /// A run long enough to be still running when the second launch comes.
 const LONG: [&str; 3] = ["--max-step", "0.01", "--quiet"];
 
-static SERIAL: Mutex<()> = Mutex::new(());
-
-fn serial() -> MutexGuard<'static, ()> {
-    SERIAL.lock().unwrap_or_else(|e| e.into_inner())
-}
-
 /// What a test made, removed on drop even after a failed assertion: the processes of its
-/// runs (by pid), their shared memory, its scratch directories.
+/// runs (by pid) and their shared memory ([`RunGuard`]), then its scratch directories.
 #[derive(Default)]
 struct Made {
-    runs: Vec<String>,
+    runs: Vec<RunGuard>,
     dirs: Vec<PathBuf>,
 }
 
 impl Made {
     fn run(&mut self, name: &str) -> String {
         let run = run_id(name);
-        self.runs.push(run.clone());
+        self.runs.push(RunGuard(run.clone()));
         run
     }
 
@@ -53,34 +42,17 @@ impl Made {
 
 impl Drop for Made {
     fn drop(&mut self) {
-        for run in &self.runs {
-            for pid in run_pids(run) {
-                try_signal(pid, libc::SIGKILL);
-            }
-            wait_until(Duration::from_secs(5), || run_pids(run).is_empty());
-            let _ = dptco_iox::cleanup_run(run);
-        }
+        self.runs.clear();
         for dir in &self.dirs {
             let _ = std::fs::remove_dir_all(dir);
         }
     }
 }
 
-fn stderr(o: &Output) -> String {
-    String::from_utf8_lossy(&o.stderr).into_owned()
-}
-
-/// The trajectory files of a six-agent output directory, byte for byte.
-fn trajectories(out: &Path) -> Vec<Vec<u8>> {
-    (1..=6)
-        .map(|id| std::fs::read(out.join(format!("agent-{id}.csv"))).expect("trajectory"))
-        .collect()
-}
-
 /// A refusal before any process started: exit code 2, no child's log line, nothing of the
 /// refused run anywhere.
 fn assert_refused_before_starting(o: &Output, run: &str) {
-    let err = stderr(o);
+    let err = stderr_of(o);
     assert_eq!(o.status.code(), Some(2), "{err}");
     assert!(
         !err.contains("[coordinator]") && !err.contains("[agent"),
@@ -97,7 +69,7 @@ fn a_second_launch_into_a_directory_in_use_is_refused_and_starts_no_process() {
     // The reference: the same run alone in a directory of its own.
     let alone = made.dir("outdir-alone");
     let o = launch(&quad, &alone, &made.run("outdiralone"), &LONG);
-    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(o.status.success(), "{}", stderr_of(&o));
 
     let shared = made.dir("outdir-shared");
     let first = made.run("outdirfirst");
@@ -113,7 +85,7 @@ fn a_second_launch_into_a_directory_in_use_is_refused_and_starts_no_process() {
     ] {
         let second = made.run(name);
         let o = launch(&scenario(other), &shared, &second, &["--quiet"]);
-        let err = stderr(&o);
+        let err = stderr_of(&o);
         let expected = format!(
             "coordinator: error: {}: the output directory is in use by run {first} (coordinator launch, pid {})",
             shared.display(),
@@ -131,7 +103,7 @@ fn a_second_launch_into_a_directory_in_use_is_refused_and_starts_no_process() {
     assert!(
         o.status.success(),
         "the first run must finish: {}",
-        stderr(&o)
+        stderr_of(&o)
     );
     assert_eq!(
         trajectories(&shared),
@@ -153,7 +125,7 @@ fn an_earlier_runs_results_are_refused_and_replaced_with_force() {
         &made.run("outdirearlier"),
         &["--eps", "1e-2", "--quiet"],
     );
-    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(o.status.success(), "{}", stderr_of(&o));
     std::fs::write(dir.join("notes.txt"), "mine").unwrap();
     let earlier = trajectories(&dir);
     let earlier_summary = std::fs::read(dir.join("summary.json")).unwrap();
@@ -162,7 +134,7 @@ fn an_earlier_runs_results_are_refused_and_replaced_with_force() {
     let quad = scenario("quadratic-ring6");
     let refused = made.run("outdirrefused");
     let o = launch(&quad, &dir, &refused, &["--quiet"]);
-    let err = stderr(&o);
+    let err = stderr_of(&o);
     let expected = format!(
         "coordinator: error: {}: the output directory holds the results of an earlier run of paper-example2: summary.json, agent-1.csv, agent-2.csv, agent-3.csv, agent-4.csv, agent-5.csv, agent-6.csv, clock.csv; pass --force to replace them",
         dir.display()
@@ -176,8 +148,8 @@ fn an_earlier_runs_results_are_refused_and_replaced_with_force() {
         "--out",
         dir.to_str().unwrap(),
     ]);
-    assert_eq!(o.status.code(), Some(2), "simulate too: {}", stderr(&o));
-    assert!(stderr(&o).contains(&expected), "{}", stderr(&o));
+    assert_eq!(o.status.code(), Some(2), "simulate too: {}", stderr_of(&o));
+    assert!(stderr_of(&o).contains(&expected), "{}", stderr_of(&o));
     assert_eq!(trajectories(&dir), earlier, "a refusal changes nothing");
     assert_eq!(
         std::fs::read(dir.join("summary.json")).unwrap(),
@@ -194,12 +166,12 @@ fn an_earlier_runs_results_are_refused_and_replaced_with_force() {
         "--out",
         dir.to_str().unwrap(),
     ]);
-    assert!(o.status.success(), "summarize: {}", stderr(&o));
+    assert!(o.status.success(), "summarize: {}", stderr_of(&o));
 
     // With --force: replaced, and the launcher says what it replaced.
     let forced = made.run("outdirforced");
     let o = launch(&quad, &dir, &forced, &["--quiet", "--force"]);
-    let err = stderr(&o);
+    let err = stderr_of(&o);
     assert!(o.status.success(), "{err}");
     let replaced = format!(
         "--force: replaced the results of an earlier run of paper-example2 in {}: summary.json, agent-1.csv,",
@@ -251,7 +223,7 @@ fn a_killed_run_leaves_no_lock_behind() {
     launcher.wait().expect("reap the launcher");
     let next = made.run("outdirnext");
     let o = launch(&quad, &dir, &next, &["--quiet", "--force"]);
-    let err = stderr(&o);
+    let err = stderr_of(&o);
     assert!(
         err.contains(&format!("the output directory is in use by run {killed}")),
         "the killed launcher's processes still write there: {err}"
@@ -267,7 +239,7 @@ fn a_killed_run_leaves_no_lock_behind() {
         "the killed run's processes did not exit"
     );
     let o = launch(&quad, &dir, &next, &["--quiet", "--force"]);
-    let err = stderr(&o);
+    let err = stderr_of(&o);
     assert!(
         o.status.success(),
         "a killed run must not block the next: {err}"
@@ -317,7 +289,7 @@ fn agents_of_another_run_or_with_a_taken_id_are_refused() {
     let header = std::fs::read(&csv).unwrap();
 
     let o = agent(&dir, &run, 1).output().expect("second agent 1");
-    let err = stderr(&o);
+    let err = stderr_of(&o);
     assert_eq!(o.status.code(), Some(2), "{err}");
     assert!(
         err.contains(&format!(
@@ -336,7 +308,7 @@ fn agents_of_another_run_or_with_a_taken_id_are_refused() {
     let o = agent(&dir, &other, 2)
         .output()
         .expect("agent of another run");
-    let err = stderr(&o);
+    let err = stderr_of(&o);
     assert_eq!(o.status.code(), Some(2), "{err}");
     assert!(
         err.contains(&format!(

@@ -6,7 +6,9 @@
 //! * Plain mode: the global observer (c) reconstructs `grad f_i` along the run to 1e-6
 //!   relative. For least squares (`diabetes-ring6`) the gradient is affine, so the minimiser of
 //!   the fitted quadratic model is `argmin f_i` to 1e-6 relative; for logistic regression
-//!   (`breast-cancer-ring6`) the same model is only an approximation, and its error is printed.
+//!   (`breast-cancer-ring6`) the same model is only an approximation, and its error is printed;
+//!   for both, the error is within what strong convexity certifies from the true gradient at
+//!   the estimate (`||grad f_i(b)|| / rho_i`).
 //!   The coordinator (a) has no data (its estimate is zero) and one ring neighbour (b) misses
 //!   the target's other neighbour: its best estimate of `argmin f_i` is off by more than 10 %.
 //! * Masked mode (least squares): the global observer's estimate is shifted by exactly
@@ -24,9 +26,7 @@ use dptco_tests::*;
 use std::path::{Path, PathBuf};
 
 fn load(name: &str) -> (Scenario, Vec<PrivateSpec>) {
-    let scn = Scenario::load(&scenario(name), &Overrides::default()).unwrap();
-    let privates = scn.load_all_private().unwrap();
-    (scn, privates)
+    load_all(&scenario(name), &Overrides::default())
 }
 
 fn recorded_run(name: &str, label: &str, extra: &[&str]) -> (PathBuf, Recording) {
@@ -85,6 +85,18 @@ fn spread(privates: &[PrivateSpec]) -> f64 {
     worst / b.iter().map(|x| norm(x)).fold(0.0, f64::max)
 }
 
+/// What strong convexity (constant `rho_i`) certifies of an estimate `b` of `argmin f_i`
+/// from the true gradient there, relative to `||argmin f_i||`: `||b - argmin f_i|| <=
+/// ||grad f_i(b)|| / rho_i`, whatever `b` is.
+fn certified_error(p: &PrivateSpec, s: &Score) -> f64 {
+    let (t, e) = (s.b_true.as_ref().unwrap(), s.b_estimate.as_ref().unwrap());
+    let mut g = vec![0.0; e.len()];
+    p.objective.gradient(e, &mut g);
+    let rho = p.objective.strong_convexity();
+    assert!(rho > 0.0, "agent {}: not strongly convex", p.id);
+    norm(&g) / rho / norm(t)
+}
+
 /// One agent's column group (`p`, `varpi`) at row `row` of its trajectory.
 fn group(out: &Path, id: u32, prefix: &str, row: usize) -> Vec<f64> {
     let (header, rows) = csv(out, id);
@@ -99,18 +111,29 @@ fn group(out: &Path, id: u32, prefix: &str, row: usize) -> Vec<f64> {
         .collect()
 }
 
+/// The plain-mode checks of one data scenario; `exact`: the objective is least squares, whose
+/// affine gradient gives the global observer `argmin f_i` exactly.
 fn plain(name: &str, extra: &[&str], exact: bool) {
+    let _serial = serial();
     let (scn, privates) = load(name);
     let (_, rec) = recorded_run(name, &format!("data-attack-{name}"), extra);
     println!(
         "plain mode, {name}: spread of the local minimisers {:.3} (relative)",
         spread(&privates)
     );
-    println!(" agent | (c) gradient error | (c) argmin f_i error | (a) gradient, argmin error | (b) best neighbour by argmin error: gradient, argmin error");
+    println!(" agent | (c) gradient error | (c) argmin f_i error (certified bound) | (a) gradient, argmin error | (b) best neighbour by argmin error: gradient, argmin error");
     for p in &privates {
         let c = score(&scn, &rec, View::All, p, StandIn::SeenMean);
         assert!(c.gradient_error < 1e-6, "agent {}: {c:?}", p.id);
         let c_min = minimiser_error(&c);
+        // Exact or not, the estimate is no further from argmin f_i than strong convexity
+        // allows for the true gradient there.
+        let certified = certified_error(p, &c);
+        assert!(
+            c_min <= certified * (1.0 + 1e-9) + 1e-12,
+            "agent {}: argmin f_i error {c_min:e} above {certified:e}",
+            p.id
+        );
         if exact {
             assert!(c_min < 1e-6, "agent {}: argmin f_i error {c_min:e}", p.id);
         }
@@ -135,7 +158,7 @@ fn plain(name: &str, extra: &[&str], exact: bool) {
         }
         let best = best.unwrap();
         println!(
-            " {} | {:.1e} | {:.2e} | {:.2}, {:.2} | {:.2}, {:.2} (agent {})",
+            " {} | {:.1e} | {:.2e} ({certified:.2e}) | {:.2}, {:.2} | {:.2}, {:.2} (agent {})",
             p.id,
             c.gradient_error,
             c_min,
@@ -160,6 +183,7 @@ fn plain_mode_the_global_observer_gets_logistic_gradients_but_only_a_model_of_th
 
 #[test]
 fn masked_mode_shifts_the_least_squares_minimiser_by_the_mask_through_the_curvature() {
+    let _serial = serial();
     let name = "diabetes-ring6";
     let (scn, privates) = load(name);
     let scale = 1000.0;
