@@ -5,10 +5,8 @@
 use crate::cli::{RecordingArgs, RunArgs};
 use anyhow::{Context, Result};
 use dptco_formats::recording::{self, Header, Recording, RecordingWriter};
-use dptco_formats::scenario::Scenario;
 use dptco_iox::{ObservedSample, Observer, COORDINATOR_NODE_NAME, LIVENESS_PERIOD};
-use dptco_wire::message::TickKind;
-use dptco_wire::message::WireMessage;
+use dptco_wire::message::{TickKind, WireMessage};
 use std::io::Write;
 use std::time::Instant;
 
@@ -56,7 +54,7 @@ impl GapCheck {
 
 /// Record a run until its `Stop` or `Abort` tick, or until the coordinator is gone.
 pub fn run(args: &RunArgs) -> Result<()> {
-    let scenario = Scenario::load(&args.scenario.scenario, &args.scenario.overrides())?;
+    let scenario = crate::cli::load_scenario(&args.scenario)?;
     let _out = crate::output_dir::join_run(&args.out, "coordinator record", &args.run)?;
     let mut observer = Observer::attach(&args.run).context("cannot attach to the run")?;
     let path = args.out.join(recording::FILE_NAME);

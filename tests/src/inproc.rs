@@ -10,7 +10,7 @@ use super::files::scratch;
 use dptco_engine::clock::{Schedule, Tick};
 use dptco_engine::engine::{AgentEngine, Row};
 use dptco_engine::generator::Scheme;
-use dptco_formats::output::{AgentOutcome, RunRecord, Summary};
+use dptco_formats::output::{AgentOutcome, RunMode, RunRecord, Summary};
 use dptco_formats::scenario::{Overrides, PrivateSpec, Scenario};
 use dptco_formats::topology::Topology;
 use dptco_protocol::simulate::{self, Simulation};
@@ -61,7 +61,7 @@ pub fn summary_of(
         .zip(peak_u)
         .map(|((p, r), &u)| AgentOutcome::from_rows(p.id, r, u))
         .collect();
-    let record = RunRecord::new(scenario, "in-process", ticks, rounds, 0.0, failure);
+    let record = RunRecord::new(scenario, RunMode::InProcess, ticks, rounds, 0.0, failure);
     dptco_plan::judge::summarize(scenario, privates, &outcomes, record).expect("summary")
 }
 

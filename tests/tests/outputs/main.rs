@@ -7,10 +7,14 @@
 //! | `recording` | `launch --record` and `coordinator recording` |
 //! | `report` | `coordinator report`: figures and `report.md` |
 //! | `script` | the README's main job, `scripts/ring6.sh` |
+//! | `float_roundtrip` | every `f64` of the trajectories, `clock.csv` and `summary.json` reads back bit-exact |
+//! | `clock_log` | `coordinator simulate`'s `clock.csv` with error-controlled ticks: one row per attempt |
 //!
-//! Trajectories of stopped runs: `faults/`; the tick log `clock.csv`: `pacing.rs`.
+//! Trajectories of stopped runs: `faults/`; the tick log of paced runs: `pacing.rs`.
 
+mod clock_log;
 mod directory;
+mod float_roundtrip;
 mod recording;
 mod report;
 mod script;
