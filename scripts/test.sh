@@ -5,7 +5,7 @@
 #   scripts/test.sh [--long] [cargo test arguments...]
 #
 # It sets up what the tests need first: the pinned Python packages of the scikit-learn oracle
-# (tests/tests/sklearn_oracle.rs), in a virtual environment under target/ (scripts/pyenv.sh;
+# (tests/tests/data.rs), in a virtual environment under target/ (scripts/pyenv.sh;
 # created on the first run, only checked on later ones), whose interpreter the tests get as
 # DPTCO_PYTHON.
 #
@@ -15,8 +15,9 @@
 # exit code is non-zero if any test or test binary failed.
 #
 # --long also runs the tests marked #[ignore] as long (the 20-kill-point fault test of
-# tests/tests/reliability_faults.rs), but not the benchmarks named benchmark_*; CI runs with
-# --long.
+# tests/tests/faults/matrix.rs), but not tests named benchmark_* (the benchmarks themselves are
+# binaries of bench/); CI runs with --long. The fault table runs as a seeded sample here (its
+# seed is printed); scripts/faults.sh runs all of it.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 long=0
