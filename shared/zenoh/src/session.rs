@@ -350,7 +350,14 @@ mod tests {
         };
         let endpoint = r#"["tcp/127.0.0.1:7447"]"#;
         for (role, mode, listen, connect, side, timeout) in [
-            (Role::Hub, r#""router""#, endpoint, "[]", "listen", LISTEN_TIMEOUT_MS),
+            (
+                Role::Hub,
+                r#""router""#,
+                endpoint,
+                "[]",
+                "listen",
+                LISTEN_TIMEOUT_MS,
+            ),
             (Role::Member, r#""client""#, "[]", endpoint, "connect", 3000),
         ] {
             let spec = SessionSpec {

@@ -99,7 +99,12 @@ fn spy(args: &Args) -> Result<bool, Box<dyn std::error::Error>> {
     let seen = watch(&mut observer, Instant::now() + args.timeout)?;
     write_recording(&args.out, &observer, &seen)?;
     drop(observer);
-    println!("spy-done {} {} {}", args.run, seen.reason, seen.samples.len());
+    println!(
+        "spy-done {} {} {}",
+        args.run,
+        seen.reason,
+        seen.samples.len()
+    );
     Ok(seen.reason == "stop")
 }
 
