@@ -301,7 +301,7 @@ fn a_simulated_run_reads_back_bit_exact_from_every_file() {
 fn a_paced_run_with_late_ticks_reads_back_bit_exact_from_every_file() {
     let out = scratch("float-paced");
     let run = run_id("float");
-    // Slowed so that its ticks become late part-way (as in tests/tests/pace.rs): the summary's
+    // Slowed so that its ticks become late part-way (as in `pacing.rs`): the summary's
     // pace fields then name doubles of clock.csv.
     let o = launch(
         &scenario("quadratic-ring6"),
