@@ -264,7 +264,7 @@ fn oracle_intro<'a>(
                 md,
                 "The run's model (the mean of the agents' final ϖ_i) next to the centralised \
                  solver's z* and scikit-learn's fit of the pooled problem, `{}` (scikit-learn {}, \
-                 from `{}`, written by `scripts/data_scenarios.py`; `tests/tests/sklearn_oracle.rs` \
+                 from `{}`, written by `scripts/data_scenarios.py`; `tests/tests/data.rs` \
                  refits it live).\n",
                 o.estimator,
                 o.version,
