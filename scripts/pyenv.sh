@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # The Python environment of the tests: a virtual environment under the target directory
 # (target/pyenv, or $CARGO_TARGET_DIR/pyenv) holding the pinned packages of
-# scripts/requirements.txt (scikit-learn and what it needs, for tests/tests/sklearn_oracle.rs
+# scripts/requirements.txt (scikit-learn and what it needs, for tests/tests/data.rs
 # and scripts/data_scenarios.py). Nothing is installed outside it.
 #
 #   scripts/pyenv.sh        # prints the environment's interpreter, creating it if needed

@@ -4,7 +4,7 @@
     python3 scripts/readme_numbers.py [--coordinator PATH] [--out DIR] [--quick]
 
 Runs each row of the README's accuracy table (the paper's two examples at several t_end),
-Example 2 with the hold policy (as tests/tests/hold.rs does), and prints the table in the
+Example 2 with the hold policy (as tests/tests/numerics/hold.rs does), and prints the table in the
 README's markdown, then the figures the README quotes around it: Example 1's default max
 varpi error, Example 2's ||u|| near T and what its hold phase keeps. The runs go to
 `target/readme-numbers/` (or --out); the coordinator is `target/release/coordinator` (build it
@@ -80,7 +80,7 @@ def largest_u_norm_near(out, agents, t):
 
 
 def hold_copy(work):
-    """Example 2 with `policy = "hold"` to t = 1.5 in steps of 0.005, as tests/tests/hold.rs."""
+    """Example 2 with `policy = "hold"` to t = 1.5 in steps of 0.005, as tests/tests/numerics/hold.rs."""
     src = ROOT / "scenarios" / "paper-example2"
     dst = work / "paper-example2-hold"
     (dst / "private").mkdir(parents=True, exist_ok=True)
