@@ -8,7 +8,7 @@
 //! from outside ([`dptco_privacy::masks::KeyPair::generate`] draws fresh ones), and given keys
 //! make the masks reproducible.
 
-use crate::drive::{self, AgentDriver, AgentError, ClockPlan, SinkError, Step};
+use crate::drive::{self, AgentDriver, AgentError, ClockError, ClockPlan, SinkError, Step};
 use crate::masking::Masking;
 use crate::memory::{Memory, MemoryAgent, MemoryCoordinator, MemoryError};
 use crate::transport::{LinkOptions, RunConfig, Transport};
@@ -81,8 +81,25 @@ pub enum SimulateError {
         source: AgentError<MemoryError>,
     },
     /// The in-process transport failed outside a round (a protocol bug).
-    #[error("in-process transport: {0}")]
-    Transport(String),
+    #[error("in-process transport: {cause}")]
+    Transport {
+        /// The transport's error.
+        cause: MemoryError,
+    },
+    /// The coordinator's loop over the in-process transport could not run.
+    #[error("in-process transport: {cause}")]
+    Clock {
+        /// The loop's error.
+        cause: ClockError<MemoryError>,
+    },
+    /// An agent was given a round after the stop (a protocol bug).
+    #[error("in-process transport: agent {agent} got round {tag} after the stop")]
+    RoundAfterStop {
+        /// Agent id.
+        agent: u32,
+        /// The round it was given.
+        tag: Tag,
+    },
 }
 
 /// Build every agent's engine (index order).
@@ -203,7 +220,7 @@ impl Agents {
         let options = LinkOptions {
             key_exchange: masked,
         };
-        let transport_error = |e: MemoryError| SimulateError::Transport(e.to_string());
+        let transport_error = |cause: MemoryError| SimulateError::Transport { cause };
         let clock = transport
             .create_coordinator(&cfg, &options)
             .map_err(transport_error)?;
@@ -252,11 +269,7 @@ impl Agents {
             let agent = driver.engine().id();
             match driver.step(port, &mut |row| rows.give(i, row)) {
                 Ok(Step::Stopped { .. }) => {}
-                Ok(Step::Round(tag)) => {
-                    return Err(SimulateError::Transport(format!(
-                        "agent {agent} got round {tag} after the stop"
-                    )))
-                }
+                Ok(Step::Round(tag)) => return Err(SimulateError::RoundAfterStop { agent, tag }),
                 Err(source) => return Err(SimulateError::Agent { agent, source }),
             }
         }
@@ -329,7 +342,7 @@ fn run_scheduled(
             }
         },
     )
-    .map_err(|e| SimulateError::Transport(e.to_string()))?;
+    .map_err(|cause| SimulateError::Clock { cause })?;
     if outcome.failure.is_none() {
         agents.stop(&mut rows)?;
     }

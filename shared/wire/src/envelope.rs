@@ -129,9 +129,19 @@ pub enum EnvelopeError {
     /// altered or published on another key expression.
     #[error("the message is not authenticated by the run key (a foreign or altered sample)")]
     Unauthenticated,
-    /// Authenticated, but the body does not decode.
-    #[error("the message body does not decode: {0}")]
-    Body(String),
+    /// Authenticated, but the body does not decode (postcard's error, quoted in the
+    /// message).
+    #[error("the message body does not decode: {cause}")]
+    Body {
+        /// The decoder's error.
+        cause: postcard::Error,
+    },
+    /// Authenticated and decoded, but bytes follow the message.
+    #[error("the message body does not decode: {bytes} bytes after the message")]
+    Trailing {
+        /// How many bytes follow.
+        bytes: usize,
+    },
 }
 
 /// Encodes `message` for `key_expr` under `key`, with version `version` (the current one is
@@ -173,12 +183,9 @@ pub fn open(key: &RunKey, key_expr: &str, bytes: &[u8]) -> Result<NetMessage, En
         return Err(EnvelopeError::Unauthenticated);
     }
     let (message, rest) = postcard::take_from_bytes::<NetMessage>(&signed[HEADER_LEN..])
-        .map_err(|e| EnvelopeError::Body(e.to_string()))?;
+        .map_err(|cause| EnvelopeError::Body { cause })?;
     if !rest.is_empty() {
-        return Err(EnvelopeError::Body(format!(
-            "{} bytes after the message",
-            rest.len()
-        )));
+        return Err(EnvelopeError::Trailing { bytes: rest.len() });
     }
     Ok(message)
 }

@@ -43,9 +43,19 @@ pub enum AgentError<E: std::error::Error + 'static> {
         /// Time of the agent's last finite state.
         last_t: f64,
     },
-    /// The masked mode's mask could not be made or applied.
-    #[error("cannot mask p_i(t0): {0}")]
-    Mask(String),
+    /// The masked mode's mask could not be made (the privacy crate's error, quoted in the
+    /// message).
+    #[error("cannot mask p_i(t0): {cause}")]
+    Mask {
+        /// Why the mask could not be made.
+        cause: PrivacyError,
+    },
+    /// The masked mode's mask could not be applied to the engine's initial state.
+    #[error("cannot mask p_i(t0): {cause}")]
+    MaskApply {
+        /// The engine's refusal.
+        cause: EngineError,
+    },
     /// The trajectory sink failed.
     #[error("cannot write the trajectory: {0}")]
     Sink(#[source] SinkError),
@@ -59,7 +69,7 @@ impl<E: std::error::Error + 'static> AgentError<E> {
 
 impl<E: std::error::Error + 'static> From<PrivacyError> for AgentError<E> {
     fn from(e: PrivacyError) -> Self {
-        AgentError::Mask(e.to_string())
+        AgentError::Mask { cause: e }
     }
 }
 
@@ -358,6 +368,6 @@ impl AgentDriver {
         let mask = m.mask(self.engine.id(), theirs, dim)?;
         self.engine
             .mask_initial_p(&mask)
-            .map_err(|e| AgentError::Mask(e.to_string()))
+            .map_err(|cause| AgentError::MaskApply { cause })
     }
 }
