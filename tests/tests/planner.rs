@@ -138,6 +138,20 @@ fn measure(case: &str, dir: &Path, extra: &[&str]) -> Row {
 #[test]
 fn predictions_match_measured_runs_within_a_factor_of_ten() {
     let _ = bin("coordinator");
+    let mut rows = measure_the_paper_examples();
+    for (case, topo, m, seed, k, eps) in &scaffolded_cases() {
+        let dir = scaffold(topo, *m, *seed, "planner-scaffold");
+        if let Some(k) = k {
+            set_linear_alpha(&dir, *k);
+        }
+        rows.push(measure(case, &dir, &["--eps", eps]));
+    }
+    print_the_table(&rows);
+    check_the_rows(&rows);
+}
+
+/// The paper's two examples, each at its own `eps` and at two others, planned and simulated.
+fn measure_the_paper_examples() -> Vec<Row> {
     let mut rows = Vec::new();
     for (example, eps) in [
         ("paper-example1", None),
@@ -154,6 +168,11 @@ fn predictions_match_measured_runs_within_a_factor_of_ten() {
         };
         rows.push(measure(&case, &scenario(example), &extra));
     }
+    rows
+}
+
+/// The scaffolded cases: shipped graphs, weighted random ones and the weighted path.
+fn scaffolded_cases() -> Vec<Scaffolded> {
     let shipped = |name: &str| dptco_tests::topology(name);
     let mut scaffolds: Vec<Scaffolded> = vec![
         ("ring6, m = 2".into(), shipped("ring6"), 2, 1, None, "0.1"),
@@ -205,17 +224,14 @@ fn predictions_match_measured_runs_within_a_factor_of_ten() {
             "0.001",
         ));
     }
-    for (case, topo, m, seed, k, eps) in &scaffolds {
-        let dir = scaffold(topo, *m, *seed, "planner-scaffold");
-        if let Some(k) = k {
-            set_linear_alpha(&dir, *k);
-        }
-        rows.push(measure(case, &dir, &["--eps", eps]));
-    }
+    scaffolds
+}
 
+/// Prints the table of docs/PLANNER.md.
+fn print_the_table(rows: &[Row]) {
     println!("| case | lambda_2 | ticks | predicted | measured | measured / predicted |");
     println!("|---|---|---|---|---|---|");
-    for r in &rows {
+    for r in rows {
         println!(
             "| {} | {:.3} | {} | {:.2e} | {:.2e} | {} |",
             r.case,
@@ -230,6 +246,12 @@ fn predictions_match_measured_runs_within_a_factor_of_ten() {
             }
         );
     }
+}
+
+/// Checks that enough cases, weighted small-`lambda_2` ones among them, are above the floor,
+/// that each of them is predicted within a factor of 10, and that the others are predicted
+/// at the floor too.
+fn check_the_rows(rows: &[Row]) {
     let compared: Vec<&Row> = rows.iter().filter(|r| r.measured > FLOOR).collect();
     assert!(
         compared.len() >= 12,
