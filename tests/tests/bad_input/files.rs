@@ -416,8 +416,12 @@ fn dimension_mismatches_between_agents_or_with_the_topology_are_refused() {
         all.extend_from_slice(words);
         refused(case, &dir, &[], &all);
     }
+    the_public_dimension_must_be_the_agents();
+    the_agent_count_must_be_the_topologys();
+}
 
-    // The public dimension disagrees with every agent.
+/// The public dimension disagrees with every agent.
+fn the_public_dimension_must_be_the_agents() {
     let dir = scenario_copy("quadratic-ring6", "bad-dim-public");
     edit(&dir.join("scenario.toml"), "dimension = 2", "dimension = 3");
     let file = dir.join("private/agent-1.toml");
@@ -427,8 +431,11 @@ fn dimension_mismatches_between_agents_or_with_the_topology_are_refused() {
         &[],
         &[file.to_str().unwrap(), "field `objective.a`", "3x3"],
     );
+}
 
-    // The scenario is written for another number of agents than the topology has.
+/// The scenario is written for another number of agents than the topology has, or the
+/// topology has an agent without a private file.
+fn the_agent_count_must_be_the_topologys() {
     let dir = scenario_copy("quadratic-ring6", "bad-count");
     edit(&dir.join("scenario.toml"), "agents = 6", "agents = 7");
     refused(
@@ -805,6 +812,28 @@ fn agent_and_clock_processes_refuse_bad_input_with_exit_code_2() {
 /// misspelt scenario directory (the shipped scenarios are named).
 #[test]
 fn flags_that_cannot_go_together_and_misspelt_names_are_refused_with_what_to_do() {
+    an_existing_key_file_is_kept_and_its_cause_said_once();
+    refused(
+        "--record over zenoh",
+        &scenario("quadratic-ring6"),
+        &["--transport", "zenoh", "--record"],
+        &["--record", "not available with --transport zenoh"],
+    );
+    coordinator_run_over_zenoh_needs_listen();
+    a_scaffold_over_a_scenario_needs_force();
+    let misspelt = root().join("scenarios/paper-exmple1");
+    let words = [
+        "there is no scenario directory",
+        misspelt.to_str().unwrap(),
+        "did you mean one of: paper-example1, paper-example2",
+        "quadratic-ring6",
+    ];
+    refused("a misspelt scenario directory", &misspelt, &[], &words);
+}
+
+/// `coordinator keygen` over an existing file is refused, names the file, says its cause
+/// once and leaves the file as it was.
+fn an_existing_key_file_is_kept_and_its_cause_said_once() {
     let dir = scratch("bad-keygen");
     let key = dir.join("run.key");
     std::fs::write(&key, "already here\n").unwrap();
@@ -814,14 +843,11 @@ fn flags_that_cannot_go_together_and_misspelt_names_are_refused_with_what_to_do(
     assert!(stderr.contains(key.to_str().unwrap()), "{stderr}");
     assert_eq!(stderr.matches("File exists").count(), 1, "{stderr}");
     assert_eq!(std::fs::read_to_string(&key).unwrap(), "already here\n");
+}
 
-    refused(
-        "--record over zenoh",
-        &scenario("quadratic-ring6"),
-        &["--transport", "zenoh", "--record"],
-        &["--record", "not available with --transport zenoh"],
-    );
-
+/// `coordinator run` over zenoh without `--listen` is refused saying so, with no usage line
+/// that makes `--run` and `--out` look required.
+fn coordinator_run_over_zenoh_needs_listen() {
     let out = scratch("bad-listen").join("out");
     let run = run_id("badlisten");
     let o = coordinator(&[
@@ -843,7 +869,11 @@ fn flags_that_cannot_go_together_and_misspelt_names_are_refused_with_what_to_do(
         &["--transport zenoh needs --listen ENDPOINT"],
     );
     assert!(!stderr.contains("--run <RUN>"), "{stderr}");
+}
 
+/// A scaffold over an existing scenario is refused naming `--force`; with it, every private
+/// file is replaced, other files are kept, and the result runs.
+fn a_scaffold_over_a_scenario_needs_force() {
     let sc = scratch("bad-scaffold").join("scenario");
     let scaffold = |topology_name: &str, force: bool| {
         let mut args = vec![
@@ -891,13 +921,4 @@ fn flags_that_cannot_go_together_and_misspelt_names_are_refused_with_what_to_do(
     let sim = scratch("bad-scaffold-sim");
     simulate(&sc, &sim, &["--eps", "0.1"]);
     assert_eq!(summary(&sim)["agents"], 6);
-
-    let misspelt = root().join("scenarios/paper-exmple1");
-    let words = [
-        "there is no scenario directory",
-        misspelt.to_str().unwrap(),
-        "did you mean one of: paper-example1, paper-example2",
-        "quadratic-ring6",
-    ];
-    refused("a misspelt scenario directory", &misspelt, &[], &words);
 }

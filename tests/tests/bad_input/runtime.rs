@@ -43,30 +43,40 @@ fn bad_step_tolerances_and_schemes_are_refused_naming_the_field() {
         ),
     ];
     for (label, line, scheme, words) in cases {
-        let dir = scenario_copy("quadratic-ring6", &format!("adaptive-bad-{label}"));
-        let file = dir.join("scenario.toml");
-        edit(
-            &file,
-            "spacing = \"uniform-s\"",
-            &format!("spacing = \"adaptive\"\n{line}"),
-        );
-        edit(&file, "scheme = \"rk4\"", &format!("scheme = \"{scheme}\""));
-        let out = scratch(&format!("adaptive-bad-{label}-out"));
-        let o = coordinator(&[
-            "simulate",
-            "--scenario",
-            dir.to_str().unwrap(),
-            "--out",
-            out.to_str().unwrap(),
-        ]);
-        assert!(!o.status.success(), "{label} was accepted");
-        let err = String::from_utf8_lossy(&o.stderr);
-        assert!(err.contains("scenario.toml"), "{label}: {err}");
-        for w in words {
-            assert!(err.contains(w), "{label}: {w:?} missing from {err}");
-        }
+        a_bad_tolerance_is_refused(label, line, scheme, words);
     }
-    // A tolerance without the adaptive spacing is refused too.
+    a_tolerance_without_the_adaptive_spacing_is_refused();
+}
+
+/// `coordinator simulate` refuses the shipped ring with the adaptive spacing, `line` added to
+/// its schedule and `scheme`, naming `scenario.toml` and every one of `words`.
+fn a_bad_tolerance_is_refused(label: &str, line: &str, scheme: &str, words: &[&str]) {
+    let dir = scenario_copy("quadratic-ring6", &format!("adaptive-bad-{label}"));
+    let file = dir.join("scenario.toml");
+    edit(
+        &file,
+        "spacing = \"uniform-s\"",
+        &format!("spacing = \"adaptive\"\n{line}"),
+    );
+    edit(&file, "scheme = \"rk4\"", &format!("scheme = \"{scheme}\""));
+    let out = scratch(&format!("adaptive-bad-{label}-out"));
+    let o = coordinator(&[
+        "simulate",
+        "--scenario",
+        dir.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(!o.status.success(), "{label} was accepted");
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(err.contains("scenario.toml"), "{label}: {err}");
+    for w in words {
+        assert!(err.contains(w), "{label}: {w:?} missing from {err}");
+    }
+}
+
+/// A tolerance without the adaptive spacing is refused too.
+fn a_tolerance_without_the_adaptive_spacing_is_refused() {
     let dir = scenario_copy("quadratic-ring6", "adaptive-bad-fixed-rtol");
     edit(
         &dir.join("scenario.toml"),

@@ -103,19 +103,18 @@ fn wrong_endpoint_port_in_use_and_another_wire_version_are_clear_errors() {
     let bound = Duration::from_secs(2 + 3);
     let out = scratch("zbad");
     let key = key_file(&out);
+    a_wrong_endpoint_is_named(&dir, &out, &key, bound);
+    a_port_in_use_is_named(&dir, &out, &key, bound);
+    another_wire_version_is_named(&dir, &out, &key, bound);
+}
 
-    // An agent whose endpoint has no coordinator behind it.
+/// An agent whose endpoint has no coordinator behind it exits with code 1 within `bound`,
+/// naming the endpoint.
+fn a_wrong_endpoint_is_named(dir: &Path, out: &Path, key: &Path, bound: Duration) {
     let run = run_id("zbadep");
     let (nobody, _) = free_endpoint();
     let started = Instant::now();
-    let mut agent = Proc::spawn(agent_command(
-        &dir,
-        &out,
-        &run,
-        1,
-        &link(&nobody, &key),
-        &SLOW,
-    ));
+    let mut agent = Proc::spawn(agent_command(dir, out, &run, 1, &link(&nobody, key), &SLOW));
     let (status, stderr) = agent.finish(bound, "agent with a wrong endpoint");
     eprintln!("wrong endpoint: refused after {:?}", started.elapsed());
     assert_eq!(status.code(), Some(1), "{stderr}");
@@ -124,16 +123,19 @@ fn wrong_endpoint_port_in_use_and_another_wire_version_are_clear_errors() {
         "the error must name the endpoint: {stderr}"
     );
     assert!(!stderr.contains(".rs:"), "no source locations: {stderr}");
+}
 
-    // A coordinator on a port another process listens on.
+/// A coordinator on a port another process listens on fails within `bound`, naming the
+/// endpoint and the reason.
+fn a_port_in_use_is_named(dir: &Path, out: &Path, key: &Path, bound: Duration) {
     let taken = std::net::TcpListener::bind("127.0.0.1:0").unwrap();
     let busy = format!("tcp/{}", taken.local_addr().unwrap());
     let run = run_id("zbusy");
     let mut coordinator = Proc::spawn(coordinator_command(
-        &dir,
-        &out,
+        dir,
+        out,
         &run,
-        &link(&busy, &key),
+        &link(&busy, key),
         &SLOW,
     ));
     let (status, stderr) = coordinator.finish(bound, "coordinator on a taken port");
@@ -143,13 +145,16 @@ fn wrong_endpoint_port_in_use_and_another_wire_version_are_clear_errors() {
         "the error must name the endpoint and the reason: {stderr}"
     );
     drop(taken);
+}
 
-    // Agents that write another wire version.
+/// Agents that write another wire version make the coordinator fail within `bound`, naming
+/// both versions, and leave nothing behind.
+fn another_wire_version_is_named(dir: &Path, out: &Path, key: &Path, bound: Duration) {
     let run = run_id("zwire");
     let (endpoint, _) = free_endpoint();
-    let wire = link(&endpoint, &key);
+    let wire = link(&endpoint, key);
     let _guard = RunGuard(run.clone());
-    let mut coordinator = Proc::spawn(coordinator_command(&dir, &out, &run, &wire, &SLOW));
+    let mut coordinator = Proc::spawn(coordinator_command(dir, out, &run, &wire, &SLOW));
     wait_ready(&coordinator);
     let started = Instant::now();
     let mut agents: Vec<Proc> = IDS
@@ -157,7 +162,7 @@ fn wrong_endpoint_port_in_use_and_another_wire_version_are_clear_errors() {
         .map(|&id| {
             let mut flags = SLOW.to_vec();
             flags.extend(["--wire-version", "99"]);
-            Proc::spawn(agent_command(&dir, &out, &run, id, &wire, &flags))
+            Proc::spawn(agent_command(dir, out, &run, id, &wire, &flags))
         })
         .collect();
     let (status, stderr) = coordinator.finish(bound, "coordinator facing another wire version");
