@@ -347,7 +347,20 @@ fn an_observer_sees_every_sample_and_only_reads() {
     }
     let r = ROUNDS as usize;
     assert_eq!(samples.len(), N * (r + 1) + (r + 2) + N * (r + 2));
-    for sample in &samples {
+    check_every_sample_comes_from_its_own_node(&observer, &samples, &cfg.run_id);
+    check_the_observer_only_reads(&ports.unwrap(), N);
+    drop(observer);
+    clean(&cfg.run_id);
+}
+
+/// Checks that the observer saw every tick from the coordinator's node and every done report
+/// and estimate of run `run_id` from the node of the agent it names, on that agent's service.
+fn check_every_sample_comes_from_its_own_node(
+    observer: &Observer,
+    samples: &[ObservedSample],
+    run_id: &str,
+) {
+    for sample in samples {
         let service = &observer.services()[sample.service];
         let publisher = observer
             .publishers()
@@ -360,14 +373,18 @@ fn an_observer_sees_every_sample_and_only_reads() {
             WireMessage::Done(d) => assert_eq!(node, agent_node_name(d.agent as usize)),
             WireMessage::Estimate { header, varpi } => {
                 let j = header.agent as usize;
-                assert_eq!(service.name, estimate_service_name(&cfg.run_id, j));
+                assert_eq!(service.name, estimate_service_name(run_id, j));
                 assert_eq!(node, agent_node_name(j));
                 assert_eq!(varpi[0], j as f64);
             }
             WireMessage::PublicKey(k) => panic!("a plain run sent a key: {k:?}"),
         }
     }
-    let ports = ports.unwrap();
+}
+
+/// Checks that no publisher or notifier port belongs to the observer and that it holds one
+/// reading port on each of the `4 + 2 n` services of a run of `n` agents.
+fn check_the_observer_only_reads(ports: &[crate::PortInfo], n: usize) {
     for role in [PortRole::Publisher, PortRole::Notifier] {
         assert!(ports
             .iter()
@@ -378,9 +395,7 @@ fn an_observer_sees_every_sample_and_only_reads() {
         .iter()
         .filter(|p| p.node.as_ref().unwrap().name == OBSERVER_NODE_NAME)
         .count();
-    assert_eq!(observer_ports, 4 + 2 * N);
-    drop(observer);
-    clean(&cfg.run_id);
+    assert_eq!(observer_ports, 4 + 2 * n);
 }
 
 /// With the key exchange, each agent publishes its key after the start-up barrier and
