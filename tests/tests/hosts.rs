@@ -65,6 +65,18 @@ fn across_three_hosts_equals_simulate(name: &str, extra: &[&str]) {
         "{name}: the run across three hosts took {:?}",
         started.elapsed()
     );
+    check_the_run_equals_simulate(name, &out, &reference);
+    check_summarize_completes_the_summary(name, &scenario, &out, &reference, extra);
+
+    assert_nothing_left(&run, name);
+    let namespaces = hosts.names().to_vec();
+    hosts.remove();
+    assert_no_namespace(&namespaces);
+}
+
+/// Checks that every trajectory file of the run in `out` equals the one of `coordinator
+/// simulate` in `reference`, byte for byte, and that the run's record has the same ticks.
+fn check_the_run_equals_simulate(name: &str, out: &Path, reference: &Path) {
     for id in IDS {
         let file = format!("agent-{id}.csv");
         let got = std::fs::read(out.join(&file)).expect("trajectory of the run");
@@ -76,14 +88,24 @@ fn across_three_hosts_equals_simulate(name: &str, extra: &[&str]) {
             want.len()
         );
     }
-    let record = summary(&out);
+    let record = summary(out);
     assert!(record["failure"].is_null(), "{name}: {record}");
     assert_eq!(
         record["ticks"],
-        summary(&reference)["ticks"],
+        summary(reference)["ticks"],
         "{name}: ticks"
     );
+}
 
+/// Checks that `coordinator summarize` on the run in `out` succeeds, prints the results table
+/// and completes the summary with simulate's `z*` and `varpi` error.
+fn check_summarize_completes_the_summary(
+    name: &str,
+    scenario: &Path,
+    out: &Path,
+    reference: &Path,
+    extra: &[&str],
+) {
     let mut args = vec![
         "summarize",
         "--scenario",
@@ -100,8 +122,8 @@ fn across_three_hosts_equals_simulate(name: &str, extra: &[&str]) {
     );
     let table = String::from_utf8_lossy(&o.stdout);
     assert!(table.contains("z* = "), "{name}: no results table: {table}");
-    let completed = summary(&out);
-    let simulated = summary(&reference);
+    let completed = summary(out);
+    let simulated = summary(reference);
     assert_eq!(
         completed["z_star"], simulated["z_star"],
         "{name}: summarize's z* differs from simulate's"
@@ -110,11 +132,6 @@ fn across_three_hosts_equals_simulate(name: &str, extra: &[&str]) {
         completed["max_varpi_error"], simulated["max_varpi_error"],
         "{name}: summarize's varpi error differs from simulate's"
     );
-
-    assert_nothing_left(&run, name);
-    let namespaces = hosts.names().to_vec();
-    hosts.remove();
-    assert_no_namespace(&namespaces);
 }
 
 /// None of `names` is a network namespace any more.
@@ -227,6 +244,26 @@ fn partition_of_host_b_is_detected_named_and_stops_every_process() {
             p.stderr()
         );
     }
+    check_how_each_process_exited(&mut coordinator, &mut agents, &run);
+    let seen: Vec<String> = names
+        .iter()
+        .zip(&exits)
+        .map(|(name, t)| format!("{name} {:.2} s", t.unwrap().as_secs_f64()))
+        .collect();
+    eprintln!("partition: exits after the cut: {}", seen.join(", "));
+
+    check_the_summary_names_agent_3_or_4(&out);
+    assert_whole_lines(&out);
+    assert_nothing_left(&run, "after the partition");
+    let namespaces = hosts.names().to_vec();
+    hosts.remove();
+    assert_no_namespace(&namespaces);
+}
+
+/// After the cut of host B: the coordinator failed naming agent 3 or 4 (the lease fired, not
+/// the stage deadline), the agents in B failed naming the coordinator of `run`, the others
+/// with the coordinator's abort.
+fn check_how_each_process_exited(coordinator: &mut Proc, agents: &mut [Proc], run: &str) {
     let (status, stderr) = coordinator.finish(Duration::ZERO, "coordinator");
     assert!(
         !status.success(),
@@ -258,14 +295,12 @@ fn partition_of_host_b_is_detected_named_and_stops_every_process() {
             ),
         }
     }
-    let seen: Vec<String> = names
-        .iter()
-        .zip(&exits)
-        .map(|(name, t)| format!("{name} {:.2} s", t.unwrap().as_secs_f64()))
-        .collect();
-    eprintln!("partition: exits after the cut: {}", seen.join(", "));
+}
 
-    let s = summary(&out);
+/// summary.json of the partitioned run in `out` names agent 3 or 4, says it left, and
+/// records at least one completed tick.
+fn check_the_summary_names_agent_3_or_4(out: &Path) {
+    let s = summary(out);
     let victim = s["failure"]["agent"].as_u64();
     assert!(
         matches!(victim, Some(3) | Some(4)),
@@ -278,9 +313,4 @@ fn partition_of_host_b_is_detected_named_and_stops_every_process() {
         "summary.json's failure must say the agent left: {message}"
     );
     assert!(s["ticks"].as_u64().unwrap() > 0, "no tick was completed");
-    assert_whole_lines(&out);
-    assert_nothing_left(&run, "after the partition");
-    let namespaces = hosts.names().to_vec();
-    hosts.remove();
-    assert_no_namespace(&namespaces);
 }
