@@ -158,11 +158,28 @@ pub enum IpcError {
     },
 }
 
-/// What iceoryx2 (or the operating system, for the wait in `ppoll`) reported: the error of
-/// the call that failed, with its type. Its message is the error's name as iceoryx2 spells the
-/// variant (`DoesNotExist`), after a few words where the call alone does not say what failed.
-#[derive(Debug)]
-pub enum IoxCause {
+/// Defines [`IoxCause`] with one variant per wrapped error type, and `From` for each.
+macro_rules! causes {
+    ($($(#[$doc:meta])* $variant:ident($error:ty),)*) => {
+        /// What iceoryx2 (or the operating system, for the wait in `ppoll`) reported: the
+        /// error of the call that failed, with its type. Its message is the error's name as
+        /// iceoryx2 spells the variant (`DoesNotExist`), after a few words where the call
+        /// alone does not say what failed.
+        #[derive(Debug)]
+        pub enum IoxCause {
+            $($(#[$doc])* $variant($error),)*
+        }
+        $(
+            impl From<$error> for IoxCause {
+                fn from(e: $error) -> Self {
+                    IoxCause::$variant(e)
+                }
+            }
+        )*
+    };
+}
+
+causes! {
     /// Creating a pub/sub service.
     PublishSubscribeCreate(PublishSubscribeCreateError),
     /// Opening a pub/sub service.
@@ -237,41 +254,6 @@ impl fmt::Display for IoxCause {
 
 /// A cause is a leaf: its message says all there is.
 impl std::error::Error for IoxCause {}
-
-/// `From` for each error type [`IoxCause`] wraps.
-macro_rules! causes {
-    ($($variant:ident($error:ty),)*) => {$(
-        impl From<$error> for IoxCause {
-            fn from(e: $error) -> Self {
-                IoxCause::$variant(e)
-            }
-        }
-    )*};
-}
-
-causes! {
-    PublishSubscribeCreate(PublishSubscribeCreateError),
-    PublishSubscribeOpen(PublishSubscribeOpenError),
-    EventCreate(EventCreateError),
-    EventOpen(EventOpenError),
-    PublisherCreate(PublisherCreateError),
-    SubscriberCreate(SubscriberCreateError),
-    NotifierCreate(NotifierCreateError),
-    ListenerCreate(ListenerCreateError),
-    Loan(LoanError),
-    Send(SendError),
-    Notify(NotifierNotifyError),
-    Receive(ReceiveError),
-    ListenerWait(ListenerWaitError),
-    NodeName(SemanticStringError),
-    NodeCreation(NodeCreationFailure),
-    NodeList(NodeListFailure),
-    ServiceList(ServiceListError),
-    WaitSetCreate(WaitSetCreateError),
-    WaitSetAttachment(WaitSetAttachmentError),
-    WaitSetRun(WaitSetRunError),
-    Poll(std::io::Error),
-}
 
 /// Defines constructors of the variants `{ service, cause }`: `$name(service, e)` is the
 /// variant for a failure `e` of iceoryx2 on `service`.
