@@ -11,12 +11,17 @@ use crate::generator::{DenseOutput, Generator, Scheme};
 use crate::objective::Objective;
 use crate::plant::Plant;
 use crate::stiff::StiffOptions;
-use crate::tracking::{LoopGains, Reference, TrackingError, TrackingLoop};
+use crate::tracking::{LoopGains, LoopState, Reference, TrackingError, TrackingLoop};
+use serde::{Deserialize, Serialize};
 use std::collections::VecDeque;
 use thiserror::Error;
 
+mod snapshot;
+
+pub use snapshot::EngineState;
+
 /// One logged instant of an agent: the columns of its trajectory file.
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Row {
     /// Time.
     pub t: f64,
@@ -96,6 +101,9 @@ pub enum EngineError {
         /// End of the step in trial.
         end: f64,
     },
+    /// A saved state does not fit this engine ([`AgentEngine::restore`]).
+    #[error("cannot restore the saved state: {0}")]
+    Restore(String),
     /// The stage number is outside the scheme.
     #[error("stage {stage} does not exist in a {stages}-stage scheme")]
     BadStage {
@@ -156,16 +164,16 @@ pub struct StepTolerance {
 
 /// What a tick mutates, saved at the start of a step in trial so that a rejected step is
 /// redone from exactly the same state.
-#[derive(Debug, Clone)]
+#[derive(Debug, Clone, Serialize, Deserialize)]
 struct Saved {
     generator: Generator,
-    tracking: TrackingLoop,
+    tracking: LoopState,
     hold: ReferenceHold,
     last_row: Row,
 }
 
 /// A step in trial (error-controlled ticks): tried, not yet accepted or rejected.
-#[derive(Debug, Clone)]
+#[derive(Debug, Clone, Serialize, Deserialize)]
 struct Trial {
     /// The attempt's tick.
     tick: Tick,
@@ -211,7 +219,7 @@ const RESOLUTION_ULPS: f64 = 4.0;
 /// has moved by no more than [`RESOLUTION_ULPS`] ulps over the last [`QUIET_WINDOW`] ticks,
 /// the reference is held at the generator's value from then on (`r' = 0`); the generator
 /// itself goes on (its neighbours still read it).
-#[derive(Debug, Clone, Default)]
+#[derive(Debug, Clone, Default, Serialize, Deserialize)]
 struct ReferenceHold {
     /// `varpi_i` at the ends of the last ticks, oldest first (at most `QUIET_WINDOW + 1`).
     history: VecDeque<Vec<f64>>,
@@ -327,7 +335,9 @@ impl AgentEngine {
                     last_row,
                 } = trial.saved;
                 self.generator = generator;
-                self.tracking = tracking;
+                self.tracking
+                    .restore(&tracking)
+                    .expect("saved from this loop");
                 self.hold = hold;
                 self.last_row = last_row;
                 inputs0 = trial.inputs0;
@@ -346,7 +356,7 @@ impl AgentEngine {
             tick: *tick,
             saved: Saved {
                 generator: self.generator.clone(),
-                tracking: self.tracking.clone(),
+                tracking: self.tracking.snapshot(),
                 hold: self.hold.clone(),
                 last_row: self.last_row.clone(),
             },

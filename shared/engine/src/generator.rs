@@ -350,8 +350,9 @@ fn hermite_weights(
 /// One neighbour as the generator sees it: its graph weight.
 pub type Weight = f64;
 
-/// The generator state of one agent over one tick.
-#[derive(Debug, Clone)]
+/// The generator state of one agent over one tick. Its serde form holds every field as exact
+/// bits (a checkpoint restores it bit for bit).
+#[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct Generator {
     scheme: Scheme,
     /// `varpi_i` at the tick start.
@@ -430,6 +431,19 @@ impl Generator {
     /// The scheme in use.
     pub fn scheme(&self) -> Scheme {
         self.scheme
+    }
+
+    /// Whether every vector has the estimate's length and there is one slope per stage (a
+    /// state read back from a checkpoint must be).
+    pub fn is_consistent(&self) -> bool {
+        let m = self.varpi.len();
+        let stages = self.scheme.stages();
+        [&self.p, &self.stage_varpi, &self.stage_p, &self.grad]
+            .iter()
+            .all(|v| v.len() == m)
+            && [&self.k_varpi, &self.k_p]
+                .iter()
+                .all(|k| k.len() == stages && k.iter().all(|v| v.len() == m))
     }
 
     /// `varpi_i` at the start of the current tick.

@@ -16,6 +16,7 @@
 
 use crate::clock::natural::NaturalClock;
 use crate::clock::tick::Tick;
+use serde::{Deserialize, Serialize};
 use thiserror::Error;
 
 /// The safety factor of the step controller.
@@ -27,7 +28,7 @@ pub const MAX_FACTOR: f64 = 5.0;
 
 /// The controller's settings: the tolerance is in the agents' norm; these say how steps
 /// follow from it.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct StepControl {
     /// The order `q` of the embedded error estimate (it scales like `h^(q + 1)`).
     pub order: u32,
@@ -91,8 +92,9 @@ impl StepControl {
 
 /// The tick source of an adaptive run: one tick per attempt, numbered from 0 (a rejected
 /// attempt's number is not reused, so round tags only move forward), each starting where the
-/// last accepted one ended.
-#[derive(Debug, Clone, PartialEq)]
+/// last accepted one ended. Its serde form holds the whole controller state as exact bits (a
+/// coordinator's checkpoint).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct AdaptiveTicks {
     control: StepControl,
     clock: NaturalClock,
@@ -132,6 +134,11 @@ impl AdaptiveTicks {
             accepted: 0,
             rejected: 0,
         }
+    }
+
+    /// The number of the attempt [`Self::next_tick`] hands out next.
+    pub fn next_k(&self) -> u64 {
+        self.k
     }
 
     /// The next attempt, or `None` once the attempt that reaches `t_end` was accepted. Each

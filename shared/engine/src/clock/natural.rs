@@ -4,7 +4,7 @@
 use crate::gains::{GainFn, Horizon};
 
 /// The natural clock of a generator gain `alpha` over a horizon.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct NaturalClock {
     /// Generator gain `alpha(mu)`.
     pub alpha: GainFn,

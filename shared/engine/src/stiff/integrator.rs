@@ -12,7 +12,7 @@ use nalgebra::{DMatrix, Dyn, LU};
 use std::ops::AddAssign;
 
 /// Work counters of one or more calls to [`StiffIntegrator::integrate`].
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 pub struct StepStats {
     /// Accepted steps.
     pub accepted_steps: usize,
@@ -75,6 +75,14 @@ impl StiffIntegrator {
     /// Work counters of the most recent call, whether it succeeded or not.
     pub fn last_stats(&self) -> StepStats {
         self.last_stats
+    }
+
+    /// Sets what the integrator carries from call to call (the step-size memory and the
+    /// counters of the last call), as [`Self::last_h`] and [`Self::last_stats`] gave them: a
+    /// restored checkpoint continues exactly as the integrator it was taken from.
+    pub fn restore_memory(&mut self, last_h: Option<f64>, last_stats: StepStats) {
+        self.last_h = last_h;
+        self.last_stats = last_stats;
     }
 
     /// Advances `x` from `t0` to exactly `t1 >= t0`.

@@ -83,7 +83,7 @@ pub use reference::Reference;
 use crate::controller::Controller;
 use crate::gains::{GainFn, Horizon};
 use crate::plant::Plant;
-use crate::stiff::{StiffError, StiffIntegrator, StiffOptions, StiffSystem, Tolerance};
+use crate::stiff::{StepStats, StiffError, StiffIntegrator, StiffOptions, StiffSystem, Tolerance};
 use backstepping::Adaptive;
 use sliding_mode::Robust;
 use thiserror::Error;
@@ -165,6 +165,22 @@ pub struct TrackingLoop {
     peak_u: f64,
     /// The hold phase: the gains' `mu`, constant from then on.
     frozen_mu: Option<f64>,
+}
+
+/// What a tracking loop changes as it runs: everything of it but its design, plant and
+/// settings (which its parameters rebuild). [`TrackingLoop::snapshot`] takes it and
+/// [`TrackingLoop::restore`] puts it back, bit for bit: a redone error-controlled step and a
+/// resumed checkpoint both continue exactly where it was taken.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct LoopState {
+    state: Vec<f64>,
+    quasi_steady: bool,
+    held: bool,
+    peak_u: f64,
+    frozen_mu: Option<f64>,
+    /// The integrator's step-size memory and its last call's counters.
+    last_h: Option<f64>,
+    last_stats: StepStats,
 }
 
 /// Everything the closed loop needs at one `(t, state)`.
@@ -262,6 +278,39 @@ impl TrackingLoop {
         let s = lp.sample(horizon.t0, r0, &r0dot);
         lp.peak_u = max_abs(&s.u);
         Ok(lp)
+    }
+
+    /// What the loop has changed so far (see [`LoopState`]).
+    pub fn snapshot(&self) -> LoopState {
+        LoopState {
+            state: self.state.clone(),
+            quasi_steady: self.quasi_steady,
+            held: self.held,
+            peak_u: self.peak_u,
+            frozen_mu: self.frozen_mu,
+            last_h: self.integrator.last_h,
+            last_stats: self.integrator.last_stats(),
+        }
+    }
+
+    /// Puts back a state [`Self::snapshot`] took of a loop built from the same parameters.
+    /// Refuses, and changes nothing, if its integration state has another length.
+    pub fn restore(&mut self, saved: &LoopState) -> Result<(), String> {
+        if saved.state.len() != self.state.len() {
+            return Err(format!(
+                "the tracking loop's state has {} components, the saved one {}",
+                self.state.len(),
+                saved.state.len()
+            ));
+        }
+        self.state.clone_from(&saved.state);
+        self.quasi_steady = saved.quasi_steady;
+        self.held = saved.held;
+        self.peak_u = saved.peak_u;
+        self.frozen_mu = saved.frozen_mu;
+        self.integrator
+            .restore_memory(saved.last_h, saved.last_stats);
+        Ok(())
     }
 
     /// Whether the loop follows a held reference once the generator has come to rest in `f64`
