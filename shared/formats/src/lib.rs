@@ -13,6 +13,7 @@
 //! into), `dptco-wire` (the run-time words files store) and `dptco-os` (the mapped trajectory
 //! file, the lock's descriptor); knows nothing of transports.
 
+pub mod checkpoint;
 pub mod clock_log;
 pub mod data_file;
 pub mod data_spec;

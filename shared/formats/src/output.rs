@@ -222,6 +222,46 @@ impl TrajectoryWriter {
         })
     }
 
+    /// Reopen `dir/agent-<id>.csv` to resume it after a checkpoint: locked as by
+    /// [`Self::create`], cut back to its first `len` bytes (the length the checkpoint recorded,
+    /// which drops the rows after it and a killed writer's zero tail), then appended to.
+    /// Refuses a file shorter than `len`.
+    pub fn resume(dir: &Path, id: u32, len: u64) -> Result<Self, OutputError> {
+        let path = dir.join(csv_name(id));
+        let file = std::fs::OpenOptions::new()
+            .read(true)
+            .write(true)
+            .open(&path)
+            .map_err(io_error(&path, "open"))?;
+        match file.try_lock() {
+            Ok(()) => {}
+            Err(std::fs::TryLockError::WouldBlock) => return Err(OutputError::InUse { path }),
+            Err(std::fs::TryLockError::Error(cause)) => return Err(io_error(&path, "lock")(cause)),
+        }
+        let found = file.metadata().map_err(io_error(&path, "read"))?.len();
+        if found < len {
+            let cause = std::io::Error::other(format!(
+                "the checkpoint records {len} bytes, the file has {found}"
+            ));
+            return Err(io_error(&path, "resume")(cause));
+        }
+        file.set_len(len).map_err(io_error(&path, "truncate"))?;
+        Ok(TrajectoryWriter {
+            file: AppendFile::new(file, len, path),
+            line: String::new(),
+        })
+    }
+
+    /// Bytes written so far, the header included (what a checkpoint records).
+    pub fn len(&self) -> u64 {
+        self.file.contents_len()
+    }
+
+    /// Whether nothing at all was written (never: the header is written at creation).
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+
     /// Append one whole row. An error names the file (a full disk, for instance).
     pub fn write(&mut self, row: &Row) -> Result<(), OutputError> {
         self.line.clear();
@@ -396,6 +436,26 @@ pub struct AgentSummary {
     pub max_abs_u: f64,
 }
 
+/// One recovery of a run (`summary.json`'s `restarts`): a process failed, every process was
+/// restarted from the global checkpoint, and the run went on.
+#[derive(Debug, Clone, Serialize, Deserialize, PartialEq)]
+pub struct RestartRecord {
+    /// The process at fault: `coordinator` or `agent <id>`.
+    pub process: String,
+    /// The tick in progress at the fault (the coordinator's record of it; when the
+    /// coordinator itself failed, the last tick its progress showed).
+    pub tick: u64,
+    /// The start time of that tick.
+    pub t: f64,
+    /// What happened, as the coordinator or the launcher said it.
+    pub cause: String,
+    /// Ticks computed again: from the global checkpoint to the tick in progress.
+    pub rolled_back_ticks: u64,
+    /// Wall seconds from the fault's detection to the first tick completed after it
+    /// (`null` if the run did not get that far).
+    pub recovery_seconds: Option<f64>,
+}
+
 /// The facts of a run that need no private data: what the coordinator (or the simulator)
 /// knows. The coordinator writes exactly this as its `summary.json`; the after-run analysis
 /// extends it into a [`Summary`].
@@ -438,6 +498,10 @@ pub struct RunRecord {
     pub wall_seconds: f64,
     /// The agent that stopped the run, if any.
     pub failure: Option<Failure>,
+    /// `launch --restarts`: every recovery of the run from its global checkpoint, in order
+    /// (empty for a run that needed none).
+    #[serde(default)]
+    pub restarts: Vec<RestartRecord>,
     /// Absolute path of the scenario directory, so that after-run tools (`coordinator
     /// report`) find the scenario by themselves (absent from older summaries).
     #[serde(default)]
@@ -605,6 +669,7 @@ impl RunRecord {
             rounds,
             wall_seconds,
             failure,
+            restarts: Vec::new(),
             scenario_dir: Some(absolute(&scenario.dir)),
             topology_file: Some(absolute(&scenario.topology_file)),
             scenario_spec: Some(scenario.spec.clone()),

@@ -1,6 +1,7 @@
 //! `summary.json` keeps its keys and values now that the record's words are typed: records
 //! written before (a launch's record over iceoryx2, and one edited to zenoh, per-stage, a hold
-//! and a failure) read back into the typed fields and are written again to the same text.
+//! and a failure; both with the keys added since, `restarts` and the failure's `transient`)
+//! read back into the typed fields and are written again to the same text.
 
 use dptco_formats::output::{self, RunMode, RunRecord, TransportKind, SUMMARY_FILE};
 use dptco_formats::scenario::EndPolicy;

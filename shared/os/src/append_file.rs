@@ -180,6 +180,12 @@ impl AppendFile {
         &self.path
     }
 
+    /// Bytes of contents so far (a checkpoint records it, and a resumed writer cuts the file
+    /// back to it).
+    pub fn contents_len(&self) -> u64 {
+        self.len
+    }
+
     /// Maps a window that starts at the page holding the end of the contents and holds at
     /// least `need` more bytes, reserving its blocks first.
     fn map_window(&mut self, need: usize) -> Result<(), AppendError> {

@@ -74,7 +74,15 @@ impl KeyPair {
         Ok(pair)
     }
 
-    /// The key pair of a given secret key (tests and reproducible experiments only).
+    /// The secret key's bytes, for the agent's own checkpoint (a file only it reads): a
+    /// resumed agent rebuilds the same pair with [`Self::from_secret_bytes`], so the masks of
+    /// a resumed run are those of the first start.
+    pub fn secret_bytes(&self) -> [u8; KEY_LEN] {
+        self.secret.to_bytes()
+    }
+
+    /// The key pair of a given secret key (tests, reproducible experiments, and an agent
+    /// resumed from its checkpoint).
     pub fn from_secret_bytes(bytes: [u8; KEY_LEN]) -> KeyPair {
         let secret = StaticSecret::from(bytes);
         let public = DalekPublic::from(&secret);

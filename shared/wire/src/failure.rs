@@ -14,4 +14,10 @@ pub struct Failure {
     pub stage: u32,
     /// What happened.
     pub message: String,
+    /// Whether a process or a link failed (a process died or hung, a link dropped), which a
+    /// restart from the last checkpoint can clear; `false` for a failure of the computation
+    /// or its limits (a non-finite value, a late tick under `on_late = "deadline"`, a step
+    /// the controller cannot make, a checkpoint that cannot be written), which would recur.
+    #[serde(default)]
+    pub transient: bool,
 }

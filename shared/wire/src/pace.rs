@@ -80,7 +80,7 @@ pub enum LatePolicy {
 }
 
 /// One tick of the coordinator's log.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct TickTiming {
     /// Tick number.
     pub k: u64,

@@ -234,6 +234,25 @@ pub struct RuntimeSpec {
     /// overrides it. Absent: the default, [`dptco_wire::protocol::Protocol::default`].
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub protocol: Option<dptco_wire::protocol::Protocol>,
+    /// Coordinated checkpoints: every process saves its state after every this many ticks
+    /// (and before the first), so that a run can resume after a fault; `0` writes none.
+    /// `--checkpoint-every` overrides it. Absent: [`DEFAULT_CHECKPOINT_EVERY`].
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub checkpoint_every: Option<u64>,
+}
+
+/// The default spacing of checkpoints, in ticks (its cost is in BENCHMARKS.md).
+pub const DEFAULT_CHECKPOINT_EVERY: u64 = 100;
+
+impl RuntimeSpec {
+    /// The spacing of checkpoints: `flag` if given, else the scenario's, else the default;
+    /// `None` for no checkpoints (0).
+    pub fn checkpoint_every(&self, flag: Option<u64>) -> Option<u64> {
+        let every = flag
+            .or(self.checkpoint_every)
+            .unwrap_or(DEFAULT_CHECKPOINT_EVERY);
+        (every > 0).then_some(every)
+    }
 }
 
 fn default_lease_ms() -> u64 {
@@ -256,6 +275,7 @@ impl Default for RuntimeSpec {
             zenoh_lease_ms: default_lease_ms(),
             on_late: dptco_wire::pace::LatePolicy::default(),
             protocol: None,
+            checkpoint_every: None,
         }
     }
 }
