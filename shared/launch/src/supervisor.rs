@@ -33,6 +33,10 @@ pub struct StopPolicy {
     /// A signal sent to each of them at the first failure, at the start of the grace period
     /// (e.g. `SIGTERM`); `None` leaves them to notice by themselves.
     pub ask: Option<i32>,
+    /// The child whose exit ends the grace period: once the run has failed and this child
+    /// has exited, the others are killed at once (a run restarted from its checkpoint needs
+    /// nothing more from them once its coordinator has said what happened).
+    pub kill_after: Option<&'static str>,
 }
 
 /// What the supervisor waits for.
@@ -226,6 +230,7 @@ impl Supervisor {
                 self.running -= 1;
                 let child = &self.labels[index];
                 self.output.exited(child, &exit);
+                let ends_grace = self.policy.kill_after == Some(child.as_str());
                 if !exit.success() && self.first.is_none() {
                     self.output
                         .notice(&format!("{child} failed ({exit}); stopping the run"));
@@ -235,6 +240,10 @@ impl Supervisor {
                     if let Some(signal) = self.policy.ask {
                         self.stop.send_replace(Stop::Ask(signal));
                     }
+                }
+                if ends_grace && self.first.is_some() {
+                    self.kill_at = None;
+                    self.stop.send_replace(Stop::Kill);
                 }
             }
             Event::KillTime => {

@@ -36,6 +36,7 @@ async fn signalled_run(sig: i32) -> (SuperviseError, Arc<Recorder>) {
     let policy = StopPolicy {
         grace: Duration::from_secs(3600),
         ask: None,
+        kill_after: None,
     };
     let mut supervisor = Supervisor::new(policy, recorder.clone()).unwrap();
     for label in ["coordinator", "agent 0"] {

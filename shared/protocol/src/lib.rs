@@ -13,6 +13,7 @@
 //!
 //! The messages, round tags and run-time words it speaks are `dptco-wire`'s.
 
+pub mod checkpoint;
 pub mod clock;
 pub mod drive;
 pub mod masking;

@@ -237,7 +237,7 @@ impl Agents {
         for (i, (driver, port)) in self.drivers.iter_mut().zip(&mut self.ports).enumerate() {
             let agent = driver.engine().id();
             driver
-                .start(port, &mut |row| rows.give(i, row))
+                .start(port, &mut |row: &Row| rows.give(i, row))
                 .map_err(|source| SimulateError::Agent { agent, source })?;
         }
         Ok(())
@@ -247,7 +247,7 @@ impl Agents {
     /// own account of the failure and the others are not stepped.
     fn step<F: FnMut(usize, &Row)>(&mut self, tag: Tag, rows: &mut Rows<F>) -> Option<Failure> {
         for (i, (driver, port)) in self.drivers.iter_mut().zip(&mut self.ports).enumerate() {
-            if let Err(e) = driver.step(port, &mut |row| rows.give(i, row)) {
+            if let Err(e) = driver.step(port, &mut |row: &Row| rows.give(i, row)) {
                 return Some(Failure {
                     agent: driver.engine().id(),
                     tick: tag.k,
@@ -256,6 +256,8 @@ impl Agents {
                         AgentError::Engine { source, .. } => source.to_string(),
                         other => other.to_string(),
                     },
+                    // One process, no link: a failure here is the computation's.
+                    transient: false,
                 });
             }
         }
@@ -267,7 +269,7 @@ impl Agents {
     fn stop<F: FnMut(usize, &Row)>(&mut self, rows: &mut Rows<F>) -> Result<(), SimulateError> {
         for (i, (driver, port)) in self.drivers.iter_mut().zip(&mut self.ports).enumerate() {
             let agent = driver.engine().id();
-            match driver.step(port, &mut |row| rows.give(i, row)) {
+            match driver.step(port, &mut |row: &Row| rows.give(i, row)) {
                 Ok(Step::Stopped { .. }) => {}
                 Ok(Step::Round(tag)) => return Err(SimulateError::RoundAfterStop { agent, tag }),
                 Err(source) => return Err(SimulateError::Agent { agent, source }),
@@ -325,6 +327,8 @@ fn run_scheduled(
         agent_ids: scenario.topology.agents(),
         pace: dptco_wire::pace::Pace::AsFast,
         on_late: dptco_wire::pace::LatePolicy::Report,
+        checkpoints: None,
+        resume: None,
     };
     // The agent's own account of a failure says more than the report the clock received.
     let mut agent_failure: Option<Failure> = None;

@@ -72,6 +72,7 @@ fn supervisor(ask: Option<i32>) -> (Supervisor, Arc<Recorder>) {
     let policy = StopPolicy {
         grace: Duration::from_millis(100),
         ask,
+        kill_after: None,
     };
     let supervisor = Supervisor::new(policy, recorder.clone()).unwrap();
     (supervisor, recorder)

@@ -1,5 +1,6 @@
 //! The agent's loop: [`AgentDriver`], one agent's side of the protocol around its engine.
 
+use crate::checkpoint::{AgentState, CheckpointPlan};
 use crate::clock::{Clock, SystemClock};
 use crate::masking::Masking;
 use crate::transport::{AgentPort, Command};
@@ -21,6 +22,26 @@ pub const WAITING_AFTER: Duration = Duration::from_millis(100);
 
 /// A failed trajectory sink, as the sink reports it.
 pub type SinkError = Box<dyn std::error::Error + Send + Sync + 'static>;
+
+/// Where an agent's results go: its trajectory rows and, with checkpoints, its state at each
+/// checkpoint boundary. A closure over rows is a sink without checkpoints.
+pub trait AgentSink {
+    /// One trajectory row.
+    fn row(&mut self, row: &Row) -> Result<(), SinkError>;
+
+    /// The driver's state at a checkpoint boundary, to be made durable before this returns
+    /// (the agent then confirms it by reporting the tick). Nothing by default.
+    fn checkpoint(&mut self, state: &AgentState) -> Result<(), SinkError> {
+        let _ = state;
+        Ok(())
+    }
+}
+
+impl<F: FnMut(&Row) -> Result<(), SinkError>> AgentSink for F {
+    fn row(&mut self, row: &Row) -> Result<(), SinkError> {
+        self(row)
+    }
+}
 
 /// Why an agent's loop stopped with an error.
 #[derive(Debug, Error)]
@@ -59,6 +80,20 @@ pub enum AgentError<E: std::error::Error + 'static> {
     /// The trajectory sink failed.
     #[error("cannot write the trajectory: {0}")]
     Sink(#[source] SinkError),
+    /// The checkpoint could not be made durable (a full disk, a directory it cannot write).
+    #[error("cannot write the checkpoint after {ticks} ticks: {cause}")]
+    Checkpoint {
+        /// The boundary.
+        ticks: u64,
+        /// The sink's error, which names the file.
+        cause: SinkError,
+    },
+    /// The state to resume from does not fit this agent's engine.
+    #[error("cannot resume: {cause}")]
+    Resume {
+        /// The engine's refusal.
+        cause: EngineError,
+    },
 }
 
 impl<E: std::error::Error + 'static> AgentError<E> {
@@ -86,7 +121,7 @@ pub enum Step {
 }
 
 /// One agent's side of the protocol around its engine: start-up, then one round per clock
-/// command. Rows go to a sink (`on_row`): the initial state first (in the masked mode once the
+/// command. Rows go to a sink ([`AgentSink`]): the initial state first (in the masked mode once the
 /// mask is applied, at the first tick), then one row per completed tick.
 pub struct AgentDriver {
     engine: AgentEngine,
@@ -99,6 +134,10 @@ pub struct AgentDriver {
     per_tick: bool,
     /// The time of its deadlines.
     clock: Arc<dyn Clock>,
+    /// When to checkpoint, if at all.
+    checkpoints: Option<CheckpointPlan>,
+    /// Resumed from a checkpoint: the ticks completed at its boundary.
+    resumed_at: Option<u64>,
 }
 
 /// How long an agent of `scenario` waits for the clock's next command when the coordinator
@@ -144,7 +183,43 @@ impl AgentDriver {
             first_row_given: false,
             per_tick: false,
             clock: Arc::new(SystemClock),
+            checkpoints: None,
+            resumed_at: None,
         }
+    }
+
+    /// The same driver, checkpointing to its sink as `plan` says.
+    pub fn with_checkpoints(mut self, plan: CheckpointPlan) -> Self {
+        self.checkpoints = Some(plan);
+        self
+    }
+
+    /// The driver's state after `ticks` completed ticks (see [`AgentState`]).
+    pub fn state(&self, ticks: u64) -> AgentState {
+        AgentState {
+            ticks,
+            engine: self.engine.snapshot(),
+            first_row_given: self.first_row_given,
+            per_tick: self.per_tick,
+            mask_secret: self.masking.as_ref().map(|m| m.keys.secret_bytes()),
+        }
+    }
+
+    /// Puts back `state`, saved by an agent built from the same files: [`Self::start`] then
+    /// joins the run at its boundary. In the masked mode before the mask, the driver must have
+    /// been built with the saved secret key (`state.mask_secret`).
+    pub fn restore(&mut self, state: AgentState) -> Result<(), EngineError> {
+        if state.mask_secret.is_some() != self.masking.is_some() {
+            return Err(EngineError::Restore(
+                "the saved state and the driver disagree on whether the mask is still to be                  applied"
+                    .into(),
+            ));
+        }
+        self.engine.restore(state.engine)?;
+        self.first_row_given = state.first_row_given;
+        self.per_tick = state.per_tick;
+        self.resumed_at = Some(state.ticks);
+        Ok(())
     }
 
     /// The driver of `engine` in a run of `scenario` whose coordinator keeps `pace`: the
@@ -182,24 +257,44 @@ impl AgentDriver {
         self.masking.is_some()
     }
 
-    /// Start-up on an opened port: the public key (masked mode), the initial estimate, ready.
-    /// In the plain mode the initial row goes to the sink here.
+    /// Start-up on an opened port: the public key (masked mode), the estimate of the first
+    /// round (the initial one, or a resumed agent's at its boundary), the checkpoint before
+    /// the first tick (a new run with checkpoints), ready. In the plain mode the initial row
+    /// goes to the sink here.
     pub fn start<P: AgentPort>(
         &mut self,
         port: &mut P,
-        on_row: &mut dyn FnMut(&Row) -> Result<(), SinkError>,
+        sink: &mut dyn AgentSink,
     ) -> Result<(), AgentError<P::Error>> {
         if self.masking.is_none() {
-            self.give_first_row(on_row).map_err(AgentError::Sink)?;
+            self.give_first_row(sink).map_err(AgentError::Sink)?;
         }
         if let Some(m) = &self.masking {
             port.publish_key(&m.keys.public_key())
                 .map_err(AgentError::transport("publishing the public key"))?;
         }
-        port.publish_estimate(Tag::START, self.engine.published())
+        let first = Tag::new(self.resumed_at.unwrap_or(0), 0);
+        port.publish_estimate(first, self.engine.published())
             .map_err(AgentError::transport("publishing the initial estimate"))?;
+        if self.resumed_at.is_none() && self.checkpoints.is_some() {
+            self.checkpoint(0, sink)?;
+        }
         port.announce_ready()
             .map_err(AgentError::transport("announcing ready"))
+    }
+
+    /// Hands the state after `ticks` ticks to the sink, if the boundary is a checkpoint.
+    fn checkpoint<E: std::error::Error + 'static>(
+        &mut self,
+        ticks: u64,
+        sink: &mut dyn AgentSink,
+    ) -> Result<(), AgentError<E>> {
+        match self.checkpoints {
+            Some(plan) if plan.due(ticks) => sink
+                .checkpoint(&self.state(ticks))
+                .map_err(|cause| AgentError::Checkpoint { ticks, cause }),
+            _ => Ok(()),
+        }
     }
 
     /// Waits for the clock's next command and carries it out: one stage ([`Command::Round`]),
@@ -207,7 +302,7 @@ impl AgentDriver {
     pub fn step<P: AgentPort>(
         &mut self,
         port: &mut P,
-        on_row: &mut dyn FnMut(&Row) -> Result<(), SinkError>,
+        sink: &mut dyn AgentSink,
     ) -> Result<Step, AgentError<P::Error>> {
         // Under the per-tick protocol the next tick comes once the slowest agent finished
         // every stage of this one.
@@ -224,12 +319,12 @@ impl AgentDriver {
                 self.apply_mask(port, &m)?;
             }
         }
-        self.give_first_row(on_row).map_err(AgentError::Sink)?;
+        self.give_first_row(sink).map_err(AgentError::Sink)?;
         match command {
             Command::Stop { k } => {
                 // Error-controlled ticks: the last step tried was accepted.
                 if let Some(row) = self.engine.conclude() {
-                    on_row(&row).map_err(AgentError::Sink)?;
+                    sink.row(&row).map_err(AgentError::Sink)?;
                 }
                 Ok(Step::Stopped { k })
             }
@@ -237,7 +332,10 @@ impl AgentDriver {
                 let tag = Tag::new(tick.k, stage);
                 port.read_neighbours(tag, &mut self.inputs)
                     .map_err(AgentError::transport("reading the neighbours' estimates"))?;
-                self.compute_stage(port, &tick, stage, on_row)?;
+                self.compute_stage(port, &tick, stage, sink)?;
+                if tag.ends_tick(self.stages) {
+                    self.checkpoint(tick.k + 1, sink)?;
+                }
                 port.report_done(tag, Done::STATUS_OK, self.error_norm_of(tag))
                     .map_err(AgentError::transport("reporting to the coordinator"))?;
                 Ok(Step::Round(tag))
@@ -249,8 +347,9 @@ impl AgentDriver {
                 let deadline = self.clock.now() + self.tick_wait * self.stages.max(1);
                 for stage in 0..self.stages {
                     self.wait_neighbours(port, Tag::new(tick.k, stage), deadline)?;
-                    self.compute_stage(port, &tick, stage, on_row)?;
+                    self.compute_stage(port, &tick, stage, sink)?;
                 }
+                self.checkpoint(tick.k + 1, sink)?;
                 let tag = Tag::new(tick.k, self.stages.saturating_sub(1));
                 port.report_done(tag, Done::STATUS_OK, self.error_norm_of(tag))
                     .map_err(AgentError::transport("reporting to the coordinator"))?;
@@ -268,14 +367,14 @@ impl AgentDriver {
         port: &mut P,
         tick: &Tick,
         stage: u32,
-        on_row: &mut dyn FnMut(&Row) -> Result<(), SinkError>,
+        sink: &mut dyn AgentSink,
     ) -> Result<(), AgentError<P::Error>> {
         let tag = Tag::new(tick.k, stage);
         let refs: Vec<&[f64]> = self.inputs.iter().map(Vec::as_slice).collect();
         match self.engine.stage(tick, stage, &refs) {
             Ok(StageOutcome::Continue) => {}
             Ok(StageOutcome::TickComplete(row) | StageOutcome::Accepted(row)) => {
-                on_row(&row).map_err(AgentError::Sink)?
+                sink.row(&row).map_err(AgentError::Sink)?
             }
             Err(source) => {
                 port.report_done(tag, Done::status_of(&source), 0.0)
@@ -335,22 +434,19 @@ impl AgentDriver {
     pub fn run<P: AgentPort>(
         &mut self,
         port: &mut P,
-        on_row: &mut dyn FnMut(&Row) -> Result<(), SinkError>,
+        sink: &mut dyn AgentSink,
     ) -> Result<u64, AgentError<P::Error>> {
-        self.start(port, on_row)?;
+        self.start(port, sink)?;
         loop {
-            if let Step::Stopped { k } = self.step(port, on_row)? {
+            if let Step::Stopped { k } = self.step(port, sink)? {
                 return Ok(k);
             }
         }
     }
 
-    fn give_first_row(
-        &mut self,
-        on_row: &mut dyn FnMut(&Row) -> Result<(), SinkError>,
-    ) -> Result<(), SinkError> {
+    fn give_first_row(&mut self, sink: &mut dyn AgentSink) -> Result<(), SinkError> {
         if !self.first_row_given {
-            on_row(self.engine.last_row())?;
+            sink.row(self.engine.last_row())?;
             self.first_row_given = true;
         }
         Ok(())

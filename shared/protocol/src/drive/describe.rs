@@ -82,6 +82,7 @@ impl ClockPlan<'_> {
             tick: tick.k,
             stage,
             message,
+            transient: !matches!(e, RoundError::Reported { .. }),
         }
     }
 
@@ -103,6 +104,7 @@ impl ClockPlan<'_> {
             tick: tick.k,
             stage: self.stages.saturating_sub(1),
             message,
+            transient: false,
         }
     }
 }
@@ -116,5 +118,18 @@ pub(super) fn step_failure(k: u64, e: &StepError) -> Failure {
         tick: k,
         stage: 0,
         message,
+        transient: false,
+    }
+}
+
+/// The failure of the coordinator's checkpoint after `tick` (agent `u32::MAX`).
+pub(super) fn checkpoint_failure(tick: &Tick, message: String) -> Failure {
+    tracing::error!(tick = tick.k, "{message}; stopping the run for everyone");
+    Failure {
+        agent: u32::MAX,
+        tick: tick.k,
+        stage: 0,
+        message,
+        transient: false,
     }
 }

@@ -54,12 +54,13 @@ mod tests;
 
 pub use crate::clock::{Clock, SystemClock};
 pub use crate::masking::Masking;
-pub use agent::{tick_wait, AgentDriver, AgentError, SinkError, Step, WAITING_AFTER};
+pub use agent::{tick_wait, AgentDriver, AgentError, AgentSink, SinkError, Step, WAITING_AFTER};
 pub use outcome::{ClockError, ClockOutcome};
 
+use crate::checkpoint::{unix_ns_before, ClockCheckpoints, CoordinatorState};
 use crate::transport::CoordinatorPort;
 use dptco_engine::clock::{Schedule, Tick};
-use dptco_wire::pace::{LatePolicy, Pace};
+use dptco_wire::pace::{LatePolicy, Pace, TickTiming};
 use dptco_wire::protocol::Protocol;
 use dptco_wire::tag::Tag;
 use pacer::Pacer;
@@ -68,7 +69,7 @@ use std::time::Duration;
 use ticks::TickSource;
 
 /// What the coordinator's loop needs to know of a run: public data only.
-#[derive(Debug, Clone, Copy)]
+#[derive(Clone, Copy)]
 pub struct ClockPlan<'a> {
     /// The ticks, uniform in the natural clock.
     pub schedule: &'a Schedule,
@@ -87,6 +88,10 @@ pub struct ClockPlan<'a> {
     pub pace: Pace,
     /// Paced runs: what a tick that completes after its deadline does.
     pub on_late: LatePolicy,
+    /// Coordinated checkpoints: where the coordinator's state goes (`None`: no checkpoints).
+    pub checkpoints: Option<&'a dyn ClockCheckpoints>,
+    /// A run resumed from its global checkpoint: the coordinator's state there.
+    pub resume: Option<&'a CoordinatorState>,
 }
 
 /// The coordinator's loop on the operating system's clock: [`run_clock_on`] with
@@ -121,10 +126,46 @@ pub fn run_clock_on<P: CoordinatorPort>(
     }
     tracing::info!("all agents connected");
     let t0 = TickSource::start_of(plan.schedule);
-    let pacer = Pacer::start(clock, t0, plan.pace, plan.on_late);
-    let mut source = TickSource::of(plan.schedule);
-    let mut rounds = 0;
-    let mut timings = Vec::with_capacity(plan.schedule.ticks.len());
+    let (pacer, mut source, mut rounds, mut timings) = match plan.resume {
+        None => (
+            Pacer::start(clock, t0, plan.pace, plan.on_late),
+            TickSource::of(plan.schedule),
+            0,
+            Vec::with_capacity(plan.schedule.ticks.len()),
+        ),
+        Some(state) => {
+            let Some(source) = TickSource::resume(plan.schedule, &state.source) else {
+                let _ = port.abort();
+                let message = format!(
+                    "the checkpoint after {} ticks is not of this schedule",
+                    state.ticks
+                );
+                return Err(ClockError::Checkpoint { message });
+            };
+            let since = state.since_origin();
+            let pacer = Pacer::resume(clock, t0, plan.pace, plan.on_late, since);
+            (pacer, source, state.rounds, state.timings.clone())
+        }
+    };
+    let save = |source: &TickSource<'_>, rounds: usize, timings: &Vec<TickTiming>| match plan
+        .checkpoints
+    {
+        Some(c) if c.plan().due(timings.len() as u64) => c.save(&CoordinatorState {
+            ticks: timings.len() as u64,
+            source: source.state(),
+            rounds,
+            timings: timings.clone(),
+            origin_unix_ns: unix_ns_before(Duration::from_secs_f64(pacer.elapsed_s())),
+        }),
+        _ => Ok(()),
+    };
+    if plan.resume.is_none() {
+        // Every agent saved its state before the first tick before announcing ready.
+        if let Err(e) = save(&source, rounds, &timings) {
+            let _ = port.abort();
+            return Err(ClockError::Checkpoint { message: e });
+        }
+    }
     let failure = loop {
         let tick = match source.next() {
             Ok(Some(tick)) => tick,
@@ -141,6 +182,10 @@ pub fn run_clock_on<P: CoordinatorPort>(
         on_tick(timings.len(), &tick);
         if pacer.stops_at(&timing) {
             break Some(plan.late_failure(&tick, &timing));
+        }
+        // Every agent reported the tick, so every agent's checkpoint of it is on disk.
+        if let Err(message) = save(&source, rounds, &timings) {
+            break Some(describe::checkpoint_failure(&tick, message));
         }
     };
     let wall_seconds = pacer.elapsed_s();

@@ -34,6 +34,13 @@ pub enum ClockError<E: std::error::Error + 'static> {
         /// What happened, naming agents by id.
         message: String,
     },
+    /// The checkpoint to resume from does not fit the run, or the one before the first tick
+    /// could not be written.
+    #[error("checkpoint: {message}")]
+    Checkpoint {
+        /// What is wrong, naming the file.
+        message: String,
+    },
     /// The transport failed outside a round wait.
     #[error("transport failure: {0}")]
     Transport(#[source] E),

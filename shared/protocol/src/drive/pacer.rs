@@ -37,6 +37,25 @@ impl<'c> Pacer<'c> {
         }
     }
 
+    /// A pacer whose start was `elapsed` ago (a run resumed from a checkpoint: the time the
+    /// recovery took counts, and shows as lateness).
+    pub(super) fn resume(
+        clock: &'c dyn Clock,
+        t0: f64,
+        pace: Pace,
+        on_late: LatePolicy,
+        elapsed: Duration,
+    ) -> Self {
+        let now = clock.now();
+        Pacer {
+            clock,
+            started: now.checked_sub(elapsed).unwrap_or(now),
+            t0,
+            pace,
+            on_late,
+        }
+    }
+
     /// Seconds since the start.
     pub(super) fn elapsed_s(&self) -> f64 {
         (self.clock.now() - self.started).as_secs_f64()

@@ -202,6 +202,8 @@ impl<'a> Threaded<'a> {
             agent_ids: scenario.topology.agents(),
             pace: self.pace,
             on_late: self.on_late,
+            checkpoints: None,
+            resume: None,
         };
         let (release, released) = mpsc::channel::<()>();
         let mut released = Some(released);
@@ -228,7 +230,7 @@ impl<'a> Threaded<'a> {
                     .with_clock(clock.clone());
                 handles.push(threads.spawn(move || {
                     let mut rows = Vec::new();
-                    let end = driver.run(&mut port, &mut |row| {
+                    let end = driver.run(&mut port, &mut |row: &Row| {
                         rows.push(row.clone());
                         Ok(())
                     });

@@ -1,6 +1,7 @@
 //! The coordinator's tick source: a fixed schedule's list, or the ticks an adaptive schedule
 //! makes from the error norms the agents report.
 
+use crate::checkpoint::SourceState;
 use dptco_engine::clock::{Schedule, Tick};
 use dptco_engine::step_control::{AdaptiveTicks, StepError};
 
@@ -25,6 +26,35 @@ impl<'a> TickSource<'a> {
             None => Source::Fixed(schedule.ticks.iter()),
         };
         TickSource { source, next_k: 0 }
+    }
+
+    /// The ticks of `schedule` from a checkpoint's boundary on; `None` if `state` is not of
+    /// this schedule (an adaptive state for a fixed schedule, or past its end).
+    pub(super) fn resume(schedule: &'a Schedule, state: &SourceState) -> Option<Self> {
+        match (state, &schedule.adaptive) {
+            (SourceState::Fixed { consumed }, None) => {
+                let rest = schedule.ticks.get(usize::try_from(*consumed).ok()?..)?;
+                Some(TickSource {
+                    source: Source::Fixed(rest.iter()),
+                    next_k: *consumed,
+                })
+            }
+            (SourceState::Adaptive(a), Some(_)) => Some(TickSource {
+                source: Source::Adaptive(a.clone()),
+                next_k: a.next_k(),
+            }),
+            _ => None,
+        }
+    }
+
+    /// The state a checkpoint keeps of the source.
+    pub(super) fn state(&self) -> SourceState {
+        match &self.source {
+            Source::Fixed(_) => SourceState::Fixed {
+                consumed: self.next_k,
+            },
+            Source::Adaptive(a) => SourceState::Adaptive(a.clone()),
+        }
     }
 
     /// The start time `t0` of `schedule`'s first tick (0 for an empty fixed schedule).
