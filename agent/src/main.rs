@@ -4,26 +4,36 @@
 //! the run over iceoryx2 (`dptco_iox`, the default) or zenoh (`dptco_zenoh`, `--transport zenoh
 //! --connect ENDPOINT`) and runs the protocol's agent loop
 //! (`dptco_protocol::drive::AgentDriver`): one stage per clock round, its `varpi` published to
-//! its neighbours, one row of its own `agent-<id>.csv` per tick. Exit codes: 0 on `Stop`, 1 on
-//! a runtime failure, 2 on bad input (a refused output directory or trajectory file included).
+//! its neighbours, one row of its own `agent-<id>.csv` per tick. Every `--checkpoint-every`
+//! ticks it saves its state under `OUT/checkpoints/` (`dptco_protocol::checkpoint`); with
+//! `--resume` it starts from its checkpoint at the run's global checkpoint instead, its
+//! trajectory cut back to it. Exit codes: 0 on `Stop`, 1 on a runtime failure (a fault a
+//! restart from the checkpoint can clear), 2 on bad input (a refused output directory,
+//! trajectory file or checkpoint included), 3 when the computation itself failed (a
+//! non-finite value: a restart would fail the same way).
 
 mod delay;
+mod sink;
 
 use anyhow::{Context, Result};
 use clap::Parser;
 use dptco_cli::transport::{TransportArgs, TransportKind};
 use dptco_cli::{LogFormat, ScenarioArgs};
 use dptco_engine::engine::AgentEngine;
+use dptco_formats::checkpoint::{self, Header, Process};
 use dptco_formats::outdir::{Holder, OutDir};
 use dptco_formats::output::TrajectoryWriter;
 use dptco_formats::scenario::Scenario;
 use dptco_iox::Iceoryx2;
+use dptco_iox::IpcError;
 use dptco_privacy::masks::KeyPair;
-use dptco_protocol::drive::{AgentDriver, SinkError};
+use dptco_protocol::checkpoint::{AgentCheckpoint, CheckpointPlan};
+use dptco_protocol::drive::{AgentDriver, AgentError};
 use dptco_protocol::masking::Masking;
 use dptco_protocol::transport::{LinkOptions, RunConfig, Transport};
 use dptco_wire::pace::Pace;
-use dptco_zenoh::{Zenoh, ZenohLink};
+use dptco_zenoh::{Zenoh, ZenohError, ZenohLink};
+use sink::{Checkpoints, FileSink};
 use std::path::PathBuf;
 use std::process::ExitCode;
 use std::time::{Duration, Instant};
@@ -57,6 +67,14 @@ struct Cli {
     /// leave a whole tick's spacing between two ticks, so the agent waits that much longer.
     #[arg(long, default_value = "asfast", value_name = "PACE")]
     pace: Pace,
+    /// Save this agent's state every this many ticks (0: never), as the coordinator does;
+    /// overrides `[runtime] checkpoint_every`.
+    #[arg(long, value_name = "TICKS")]
+    checkpoint_every: Option<u64>,
+    /// Resume from this agent's checkpoint at the run's global checkpoint
+    /// (`OUT/checkpoints/`), as the coordinator does with `coordinator run --resume`.
+    #[arg(long)]
+    resume: bool,
     /// Tests only: sleep this many microseconds in each stage (a run slowed on purpose).
     #[arg(long, hide = true, default_value_t = 0)]
     test_stage_delay_us: u64,
@@ -76,20 +94,39 @@ fn main() -> ExitCode {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
             eprintln!("agent {}: error: {e:#}", cli.id);
-            ExitCode::from(1)
+            ExitCode::from(exit_code(&e))
         }
+    }
+}
+
+/// 3 when the engine failed (a restart would compute the same), 1 for any other runtime
+/// failure.
+fn exit_code(e: &anyhow::Error) -> u8 {
+    let computation = e.chain().any(|c| {
+        let engine = c.downcast_ref::<AgentError<IpcError>>();
+        let engine_z = c.downcast_ref::<AgentError<ZenohError>>();
+        matches!(engine, Some(AgentError::Engine { .. }))
+            || matches!(engine_z, Some(AgentError::Engine { .. }))
+    });
+    if computation {
+        3
+    } else {
+        1
     }
 }
 
 /// Everything that can fail on bad input, done before touching IPC: the files, and the
 /// output directory (joined to this run's claim, see `dptco_formats::outdir`) with this
-/// agent's trajectory file (locked: a second agent with this id is refused).
+/// agent's trajectory file (locked: a second agent with this id is refused), and with
+/// `--resume` its checkpoint.
 struct Setup {
     scenario: Scenario,
     engine: AgentEngine,
     /// Held until the process ends.
     _out: OutDir,
-    writer: TrajectoryWriter,
+    sink: FileSink,
+    /// `--resume`: the checkpoint to start from.
+    resumed: Option<AgentCheckpoint>,
     /// The zenoh link (run key included), for `--transport zenoh`.
     zenoh: Option<ZenohLink>,
 }
@@ -108,12 +145,46 @@ fn setup(cli: &Cli) -> Result<Setup> {
             Some(cli.transport.zenoh_link(endpoint, &scenario.spec.runtime)?)
         }
     };
-    let writer = TrajectoryWriter::create(&cli.out, engine.id(), engine.last_row())?;
+    let dir = checkpoint::dir_of(&cli.out);
+    let header = Header {
+        run: cli.run.clone(),
+        scenario: checkpoint::fingerprint(&scenario),
+        process: Process::Agent(cli.id),
+        ticks: 0,
+    };
+    let (writer, resumed) = if cli.resume {
+        let global = checkpoint::read_global(&dir, &cli.run)?;
+        let expected = Header {
+            ticks: global.ticks,
+            ..header.clone()
+        };
+        let saved: AgentCheckpoint = checkpoint::read(&dir, &expected)?;
+        let writer = TrajectoryWriter::resume(&cli.out, engine.id(), saved.trajectory_len)?;
+        tracing::info!(
+            agent = cli.id,
+            ticks = global.ticks,
+            "resuming from the global checkpoint"
+        );
+        (writer, Some(saved))
+    } else {
+        let writer = TrajectoryWriter::create(&cli.out, engine.id(), engine.last_row())?;
+        (writer, None)
+    };
+    let every = scenario.spec.runtime.checkpoint_every(cli.checkpoint_every);
+    let checkpoints = every.map(|_| Checkpoints {
+        dir,
+        header,
+        previous: resumed.as_ref().map(|r| r.state.ticks),
+    });
     Ok(Setup {
         scenario,
         engine,
         _out: out,
-        writer,
+        sink: FileSink {
+            writer,
+            checkpoints,
+        },
+        resumed,
         zenoh,
     })
 }
@@ -130,7 +201,8 @@ fn run_over<T: Transport>(transport: &T, cli: &Cli, setup: Setup) -> Result<()> 
         scenario,
         engine,
         _out,
-        mut writer,
+        mut sink,
+        resumed,
         zenoh: _,
     } = setup;
     let spec = &scenario.spec;
@@ -141,20 +213,26 @@ fn run_over<T: Transport>(transport: &T, cli: &Cli, setup: Setup) -> Result<()> 
     };
     let connect = Duration::from_millis(spec.runtime.connect_timeout_ms);
     // Masked mode: the key pair comes from the operating system's random source, here at the
-    // edge; the driver publishes the public key before this agent is ready.
-    let masking = if masked {
-        Some(Masking::for_agent(
-            &scenario,
-            engine.index(),
-            KeyPair::generate()?,
-        ))
-    } else {
-        None
+    // edge (or, resumed before the mask was applied, from the checkpoint); the driver
+    // publishes the public key before this agent is ready.
+    let keys = match &resumed {
+        Some(saved) => saved.state.mask_secret.map(KeyPair::from_secret_bytes),
+        None if masked => Some(KeyPair::generate()?),
+        None => None,
     };
+    let masking = keys.map(|keys| Masking::for_agent(&scenario, engine.index(), keys));
     let index = engine.index();
     let id = engine.id();
     let neighbours = engine.neighbours().len();
     let mut driver = AgentDriver::for_scenario(engine, &scenario, cli.pace, masking);
+    if let Some(every) = spec.runtime.checkpoint_every(cli.checkpoint_every) {
+        driver = driver.with_checkpoints(CheckpointPlan { every });
+    }
+    if let Some(saved) = resumed {
+        driver
+            .restore(saved.state)
+            .map_err(|e| anyhow::anyhow!("cannot resume from the checkpoint: {e}"))?;
+    }
     let port = transport
         .open_agent(&cfg, index, Instant::now() + connect, &options)
         .context("cannot join the run")?;
@@ -164,18 +242,19 @@ fn run_over<T: Transport>(transport: &T, cli: &Cli, setup: Setup) -> Result<()> 
     };
     tracing::info!(agent = id, neighbours, run = %cli.run, masked, transport = ?cli.transport.transport, "connected");
 
-    let outcome = driver.run(&mut port, &mut |row| {
-        writer.write(row).map_err(|e| Box::new(e) as SinkError)
-    });
+    let outcome = driver.run(&mut port, &mut sink);
     match outcome {
         Ok(ticks) => {
-            writer.finish()?;
+            sink.writer.finish()?;
+            if let Some(c) = &sink.checkpoints {
+                c.remove_all();
+            }
             tracing::info!(agent = id, ticks, "stopped by the coordinator");
             Ok(())
         }
         Err(e) => {
             // Every completed row is kept; the error says where the agent stopped.
-            let _ = writer.finish();
+            let _ = sink.writer.finish();
             Err(e.into())
         }
     }

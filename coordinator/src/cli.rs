@@ -101,6 +101,15 @@ pub struct RunArgs {
     /// bit-identical results.
     #[arg(long, value_name = "PROTOCOL")]
     pub protocol: Option<Protocol>,
+    /// Coordinated checkpoints every this many ticks (0: none), under `OUT/checkpoints/`;
+    /// overrides `[runtime] checkpoint_every` (default 100). The agents must be given the
+    /// same.
+    #[arg(long, value_name = "TICKS")]
+    pub checkpoint_every: Option<u64>,
+    /// Resume the run from its global checkpoint (`OUT/checkpoints/`); start the agents with
+    /// `agent --resume` too.
+    #[arg(long)]
+    pub resume: bool,
 }
 
 /// `coordinator launch`.
@@ -160,6 +169,16 @@ pub struct LaunchArgs {
     /// bit-identical results.
     #[arg(long, value_name = "PROTOCOL")]
     pub protocol: Option<Protocol>,
+    /// Restart the run's processes from its global checkpoint after a fault (a process that
+    /// dies, hangs past its deadline or loses its link), at most this many times; `0` stops
+    /// the run at the first fault, naming the process. Default 3 (0 with `--record` or
+    /// `--no-preflight`, which cannot be combined with restarts).
+    #[arg(long, value_name = "N")]
+    pub restarts: Option<u32>,
+    /// Coordinated checkpoints every this many ticks (0: none); overrides `[runtime]
+    /// checkpoint_every` (default 100). Without restarts there are none unless this is given.
+    #[arg(long, value_name = "TICKS")]
+    pub checkpoint_every: Option<u64>,
     /// Tests only: every agent sleeps this many microseconds in each stage, to slow a run
     /// on purpose.
     #[arg(long, hide = true, default_value_t = 0)]
@@ -281,6 +300,33 @@ pub struct ScaffoldArgs {
     pub force: bool,
 }
 
+/// A checkpoint to resume from that is missing, corrupt or of another run or scenario: bad
+/// input, exit code 2 (the message names the file).
+#[derive(Debug)]
+pub struct BadCheckpoint(pub dptco_formats::checkpoint::CheckpointError);
+
+impl std::fmt::Display for BadCheckpoint {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "cannot resume: {}", self.0)
+    }
+}
+
+impl std::error::Error for BadCheckpoint {}
+
+/// The run stopped for a failure of the computation itself (a non-finite value, a late tick
+/// under `on_late = "deadline"`, a step the controller cannot make, a checkpoint that cannot
+/// be written): exit code 3, since a restart would fail the same way.
+#[derive(Debug)]
+pub struct ComputationFailed(pub String);
+
+impl std::fmt::Display for ComputationFailed {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(&self.0)
+    }
+}
+
+impl std::error::Error for ComputationFailed {}
+
 /// Flags that cannot go together (or a flag that the chosen transport cannot honour): bad
 /// input, exit code 2, like clap's own usage errors.
 #[derive(Debug)]
@@ -390,9 +436,15 @@ pub fn exit_code(e: &anyhow::Error) -> u8 {
             || c.downcast_ref::<dptco_zenoh::run_key::RunKeyFileError>()
                 .is_some()
             || c.downcast_ref::<BadFlags>().is_some()
+            || c.downcast_ref::<BadCheckpoint>().is_some()
             || bad_run_id(c)
     }) {
         2
+    } else if e
+        .chain()
+        .any(|c| c.downcast_ref::<ComputationFailed>().is_some())
+    {
+        3
     } else {
         1
     }

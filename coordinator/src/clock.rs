@@ -6,7 +6,8 @@
 //! paced in real time) and `clock.csv`, its log of when each tick was due, released and completed.
 //! The launcher completes that summary after the run.
 
-use crate::cli::{BadFlags, RunArgs};
+use crate::checkpoints::CoordinatorCheckpoints;
+use crate::cli::{BadCheckpoint, BadFlags, ComputationFailed, RunArgs};
 use anyhow::{Context, Result};
 use dptco_cli::transport::TransportKind;
 use dptco_engine::clock::Tick;
@@ -15,6 +16,7 @@ use dptco_formats::clock_log::{self, PaceRecord};
 use dptco_formats::output::{self, RunMode, RunRecord};
 use dptco_formats::scenario::Scenario;
 use dptco_iox::Iceoryx2;
+use dptco_protocol::checkpoint::{CheckpointPlan, ClockCheckpoints};
 use dptco_protocol::drive::{self, ClockOutcome, ClockPlan};
 use dptco_protocol::transport::{LinkOptions, RunConfig, Transport};
 use dptco_wire::protocol::Protocol;
@@ -27,6 +29,10 @@ pub const SERVICES_READY: &str = "dptco-services-ready";
 /// Prefix of the progress lines `coordinator run` prints on stdout:
 /// `dptco-progress <ticks done> <ticks> <t> <mu>`, at most every [`PROGRESS_PERIOD`].
 pub const PROGRESS: &str = "dptco-progress";
+
+/// The line `coordinator run --resume` prints on stdout once it has completed its first tick
+/// after the checkpoint (the launcher times its recovery by it).
+pub const RESUMED: &str = "dptco-resumed";
 
 /// Smallest interval between two progress lines.
 const PROGRESS_PERIOD: Duration = Duration::from_millis(100);
@@ -65,6 +71,26 @@ pub fn run(args: &RunArgs) -> Result<()> {
     };
     let protocol = args.protocol.or(spec.runtime.protocol).unwrap_or_default();
     tracing::info!(%protocol, "round protocol");
+    let checkpoints = spec
+        .runtime
+        .checkpoint_every(args.checkpoint_every)
+        .map(|every| {
+            CoordinatorCheckpoints::new(CheckpointPlan { every }, &args.out, &args.run, &scenario)
+        });
+    let resume = match (&checkpoints, args.resume) {
+        (_, false) => None,
+        (Some(c), true) => {
+            let state = c.load_global().map_err(BadCheckpoint)?;
+            tracing::info!(ticks = state.ticks, "resuming from the global checkpoint");
+            Some(state)
+        }
+        (None, true) => {
+            return Err(BadFlags(
+                "--resume needs checkpoints (--checkpoint-every 0 turns them off)".into(),
+            )
+            .into())
+        }
+    };
     let plan = ClockPlan {
         schedule: &schedule,
         stages: spec.schedule.scheme.stages() as u32,
@@ -74,6 +100,8 @@ pub fn run(args: &RunArgs) -> Result<()> {
         agent_ids: scenario.topology.agents(),
         pace: args.pace,
         on_late: spec.runtime.on_late,
+        checkpoints: checkpoints.as_ref().map(|c| c as &dyn ClockCheckpoints),
+        resume: resume.as_ref(),
     };
     if args.pace.speed().is_some() {
         // It sleeps until each tick is due: it should wake then, not a scheduler slice later.
@@ -82,20 +110,35 @@ pub fn run(args: &RunArgs) -> Result<()> {
         }
     }
     let mut progress = Progress::new(&scenario);
-    let on_tick = |ticks: usize, tick: &Tick| progress.tick(ticks, tick);
+    let mut resumed = resume.is_some();
+    let on_tick = |ticks: usize, tick: &Tick| {
+        if std::mem::take(&mut resumed) {
+            println!("{RESUMED} {ticks}");
+        }
+        progress.tick(ticks, tick)
+    };
     let outcome = match zenoh {
         None => drive_over(&Iceoryx2, &cfg, &options, &plan, on_tick)?,
         Some(link) => drive_over(&Zenoh { link }, &cfg, &options, &plan, on_tick)?,
     };
     write_outputs(args, &scenario, &outcome, protocol)?;
     match outcome.failure {
-        Some(f) => anyhow::bail!(
-            "run stopped at tick {} stage {}: {}",
-            f.tick,
-            f.stage,
-            f.message
-        ),
+        Some(f) => {
+            let stopped = format!(
+                "run stopped at tick {} stage {}: {}",
+                f.tick, f.stage, f.message
+            );
+            // A fault of a process or link leaves the checkpoints for a restart; a failure
+            // of the computation would recur, and says so in its exit code.
+            match f.transient {
+                true => Err(anyhow::anyhow!(stopped)),
+                false => Err(ComputationFailed(stopped).into()),
+            }
+        }
         None => {
+            if let Some(c) = &checkpoints {
+                c.remove_all();
+            }
             tracing::info!(
                 ticks = outcome.ticks,
                 rounds = outcome.rounds,

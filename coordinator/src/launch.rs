@@ -21,8 +21,9 @@
 
 use crate::analysis;
 use crate::cli::{BadFlags, LaunchArgs};
-use crate::clock::{PROGRESS, SERVICES_READY};
+use crate::clock::{PROGRESS, RESUMED, SERVICES_READY};
 use crate::record::RECORDER_ATTACHED;
+use crate::recovery::{Moments, Next, Recovery};
 use anyhow::{anyhow, bail, Context, Result};
 use dptco_cli::transport::TransportKind;
 use dptco_cli::LogFormat;
@@ -37,16 +38,21 @@ use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
 use std::ffi::OsString;
 use std::path::{Path, PathBuf};
 use std::process::Command;
+use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::Arc;
-use std::time::Duration;
+use std::time::{Duration, Instant};
 
 /// How long the other processes get to exit by themselves after the first failure (they see
 /// the coordinator's abort, or its death); then they are killed.
 const GRACE: Duration = Duration::from_secs(3);
 
+/// Restarts allowed by default (`--restarts`).
+const DEFAULT_RESTARTS: u32 = 3;
+
 /// Launch a run and report its results.
 pub fn run(args: &LaunchArgs, log_format: LogFormat) -> Result<()> {
     let scenario = crate::cli::load_scenario(&args.scenario)?;
+    let restarts = restarts_of(args)?;
     preflight(args, &scenario)?;
     let run_id = args.run.clone().unwrap_or_else(default_run_id);
     validate_run_id(&run_id)?;
@@ -77,17 +83,84 @@ pub fn run(args: &LaunchArgs, log_format: LogFormat) -> Result<()> {
         log_format,
         network: network.as_ref(),
         console: console.clone(),
+        checkpoint_every: checkpoint_every_of(args, &scenario, restarts),
     };
-    let children = launch.children(&placed, &agent_bin)?;
     let runtime = tokio::runtime::Builder::new_current_thread()
         .enable_all()
         .build()?;
-    let supervised = runtime.block_on(launch.supervise(children));
+    let mut recovery = Recovery::new(restarts);
+    let mut resume = false;
+    let supervised = loop {
+        let children = launch.children(&placed, &agent_bin, resume)?;
+        let result = runtime.block_on(launch.supervise(children, recovery.enabled()));
+        let (fault, resumed) = console.moments.take();
+        if let Some(at) = resumed {
+            recovery.resumed(at);
+        }
+        let Err(e) = result else { break Ok(()) };
+        if !recovery.enabled() {
+            break Err(launch.failure(e));
+        }
+        let seen = fault.unwrap_or_else(Instant::now);
+        let progress = console.done.load(Ordering::Relaxed);
+        match recovery.after_failure(&e, &args.out, &run_id, &scenario, seen, progress) {
+            Next::Resume => {
+                if let Err(why) = dptco_iox::cleanup_run(&run_id) {
+                    tracing::warn!("cleanup of run {run_id} before its restart failed: {why}");
+                }
+                resume = true;
+            }
+            Next::Stop(why) => {
+                let e = launch.failure(e);
+                break Err(match why {
+                    Some(why) => e.context(format!("the run cannot recover: {why}")),
+                    None => e,
+                });
+            }
+        }
+    };
     console.finish();
     after_run(args, &scenario, &run_id, &placed);
+    if !recovery.records.is_empty() {
+        recovery.record_in(&args.out);
+    }
     match supervised {
         Err(e) => Err(complete_failed(args, &scenario, e)),
         Ok(()) => report(args, &scenario),
+    }
+}
+
+/// `--restarts`, resolved: the flag, or the default (none with `--record` or
+/// `--no-preflight`, which refuse an explicit count).
+fn restarts_of(args: &LaunchArgs) -> Result<u32> {
+    let without = if args.record {
+        Some("--record (a recording cannot yet be rolled back to a checkpoint)")
+    } else if args.no_preflight {
+        Some("--no-preflight (only a pre-flight that read every private file tells a fault from bad input)")
+    } else {
+        None
+    };
+    match (args.restarts, without) {
+        (Some(n), Some(why)) if n > 0 => Err(BadFlags(format!(
+            "--restarts {n} cannot be combined with {why}; use --restarts 0"
+        ))
+        .into()),
+        (Some(n), _) => Ok(n),
+        (None, Some(why)) => {
+            tracing::info!("restarts are off with {why}");
+            Ok(0)
+        }
+        (None, None) => Ok(DEFAULT_RESTARTS),
+    }
+}
+
+/// The checkpoint spacing every child gets: `--checkpoint-every`, else none without
+/// restarts, else the scenario's (or the default).
+fn checkpoint_every_of(args: &LaunchArgs, scenario: &Scenario, restarts: u32) -> u64 {
+    match (args.checkpoint_every, restarts) {
+        (Some(every), _) => every,
+        (None, 0) => 0,
+        (None, _) => scenario.spec.runtime.checkpoint_every(None).unwrap_or(0),
     }
 }
 
@@ -107,10 +180,17 @@ fn preflight(args: &LaunchArgs, scenario: &Scenario) -> Result<()> {
 }
 
 /// Once every process of the run has exited: removes what is left of the run's iceoryx2
-/// domain, records the placement and cuts the zero tail of a killed agent's trajectory.
+/// domain and its checkpoints (private state that a run which has ended needs no more),
+/// records the placement and cuts the zero tail of a killed agent's trajectory.
 fn after_run(args: &LaunchArgs, scenario: &Scenario, run_id: &str, placed: &Placed) {
     if let Err(e) = dptco_iox::cleanup_run(run_id) {
         tracing::warn!("cleanup of run {run_id} failed: {e}");
+    }
+    let checkpoints = dptco_formats::checkpoint::dir_of(&args.out);
+    match std::fs::remove_dir_all(&checkpoints) {
+        Ok(()) => {}
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => {}
+        Err(e) => tracing::warn!("cannot remove {}: {e}", checkpoints.display()),
     }
     placed.record_in(&args.out);
     for &id in scenario.topology.agents() {
@@ -310,6 +390,10 @@ fn agent_binary() -> Result<PathBuf> {
 struct Console {
     bar: ProgressBar,
     json: bool,
+    /// Ticks done, as the coordinator's last progress line said.
+    done: Arc<AtomicU64>,
+    /// When a fault was seen and when a resumed run completed its first tick.
+    moments: Moments,
 }
 
 impl Console {
@@ -327,7 +411,12 @@ impl Console {
             .expect("valid template")
             .progress_chars("=> "),
         );
-        Console { bar, json }
+        Console {
+            bar,
+            json,
+            done: Arc::new(AtomicU64::new(0)),
+            moments: Moments::default(),
+        }
     }
 
     /// A child's line, labelled: `[label] line` for text; for JSON logs one JSON object
@@ -358,6 +447,7 @@ impl Console {
             if let (Ok(done), Ok(t), Ok(mu)) =
                 (done.parse::<u64>(), t.parse::<f64>(), mu.parse::<f64>())
             {
+                self.done.store(done, Ordering::Relaxed);
                 self.bar.set_position(done);
                 self.bar
                     .set_message(format!("t/T = {:.6}  mu = {mu:.4e}", (t - t0) / big_t));
@@ -377,6 +467,12 @@ impl Output for Console {
 
     fn notice(&self, text: &str) {
         self.line(text);
+    }
+
+    fn exited(&self, _child: &str, exit: &dptco_launch::Exit) {
+        if !exit.success() {
+            self.moments.fault();
+        }
     }
 }
 
@@ -429,6 +525,8 @@ struct Launch<'a> {
     log_format: LogFormat,
     network: Option<&'a NetworkRun>,
     console: Console,
+    /// The checkpoint spacing every child gets (0: none).
+    checkpoint_every: u64,
 }
 
 impl Launch<'_> {
@@ -446,9 +544,21 @@ impl Launch<'_> {
         a
     }
 
+    /// The checkpoint flags of a round process: its spacing, and `--resume` after a fault.
+    fn checkpoint_args(&self, resume: bool) -> Vec<OsString> {
+        let mut a: Vec<OsString> = vec![
+            "--checkpoint-every".into(),
+            self.checkpoint_every.to_string().into(),
+        ];
+        if resume {
+            a.push("--resume".into());
+        }
+        a
+    }
+
     /// `coordinator run ...`, with `--listen` over zenoh. The coordinator decides the
     /// protocol; the agents follow the ticks it sends.
-    fn coordinator_args(&self) -> Vec<OsString> {
+    fn coordinator_args(&self, resume: bool) -> Vec<OsString> {
         let mut a: Vec<OsString> = vec!["run".into()];
         a.extend(self.common_args(match self.network {
             Some(n) => vec!["--listen".into(), n.listen.clone().into()],
@@ -457,6 +567,7 @@ impl Launch<'_> {
         if let Some(protocol) = self.args.protocol {
             a.extend(["--protocol".into(), protocol.to_string().into()]);
         }
+        a.extend(self.checkpoint_args(resume));
         a
     }
 
@@ -468,8 +579,9 @@ impl Launch<'_> {
     }
 
     /// `agent ... --id ID`, with `--connect` over zenoh and the test-only stage delay.
-    fn agent_args(&self, id: u32) -> Vec<OsString> {
+    fn agent_args(&self, id: u32, resume: bool) -> Vec<OsString> {
         let mut extra: Vec<OsString> = vec!["--id".into(), id.to_string().into()];
+        extra.extend(self.checkpoint_args(resume));
         if let Some(n) = self.network {
             extra.extend(["--connect".into(), n.connect.clone().into()]);
         }
@@ -502,7 +614,7 @@ impl Launch<'_> {
     /// created every service of the run), the recorder with `--record` (it attaches to every
     /// service before any sample is sent), then the agents. Each command is placed here,
     /// before any starts.
-    fn children(&self, placed: &Placed, agent_bin: &Path) -> Result<Vec<ChildSpec>> {
+    fn children(&self, placed: &Placed, agent_bin: &Path, resume: bool) -> Result<Vec<ChildSpec>> {
         let me = std::env::current_exe().context("cannot locate this executable")?;
         let mut slots = Slots {
             placed,
@@ -510,7 +622,8 @@ impl Launch<'_> {
             next: 0,
         };
         let coordinator = ("coordinator", Role::Round);
-        let command = self.command(&mut slots, coordinator, &me, self.coordinator_args())?;
+        let args = self.coordinator_args(resume);
+        let command = self.command(&mut slots, coordinator, &me, args)?;
         let mut children = vec![self
             .announced("coordinator", command)
             .ready_line(SERVICES_READY, "creating the run's services")];
@@ -525,7 +638,8 @@ impl Launch<'_> {
         for &id in self.scenario.topology.agents() {
             let label = format!("agent {id}");
             let agent = (label.as_str(), Role::Round);
-            let command = self.command(&mut slots, agent, agent_bin, self.agent_args(id))?;
+            let args = self.agent_args(id, resume);
+            let command = self.command(&mut slots, agent, agent_bin, args)?;
             children.push(ChildSpec::new(label, command));
         }
         Ok(children)
@@ -537,6 +651,10 @@ impl Launch<'_> {
         let console = self.console.clone();
         let horizon = (self.scenario.spec.big_t, self.scenario.spec.t0);
         ChildSpec::new(label, command).stdout_hook(move |line| {
+            if line.starts_with(RESUMED) {
+                console.moments.resumed();
+                return true;
+            }
             let progress = line.starts_with(PROGRESS);
             if progress {
                 console.progress(line, horizon.0, horizon.1);
@@ -545,25 +663,32 @@ impl Launch<'_> {
         })
     }
 
-    /// Starts `children` in order and waits for every one to exit.
-    async fn supervise(&self, children: Vec<ChildSpec>) -> Result<()> {
+    /// Starts `children` in order and waits for every one to exit. With restarts the grace
+    /// after a failure ends once the coordinator has exited (it has said what happened by
+    /// then; the others are restarted anyway).
+    async fn supervise(
+        &self,
+        children: Vec<ChildSpec>,
+        restarts: bool,
+    ) -> std::result::Result<(), SuperviseError> {
         let policy = StopPolicy {
             grace: GRACE,
             ask: None,
+            kill_after: restarts.then_some("coordinator"),
         };
         let output: Arc<dyn Output> = Arc::new(self.console.clone());
         // Handlers first: a SIGINT or SIGTERM that arrives while the processes start must
         // stop them, not end this process with the run left behind.
         let mut supervisor = Supervisor::new(policy, output)?;
         for child in children {
-            supervisor = supervisor.start(child).await.map_err(|e| self.failure(e))?;
+            supervisor = supervisor.start(child).await?;
         }
         tracing::info!(
             run = self.run_id,
             agents = self.scenario.topology.n(),
             "launched coordinator and agents"
         );
-        supervisor.wait().await.map_err(|e| self.failure(e))
+        supervisor.wait().await
     }
 
     /// The launcher's message for how the run ended.
@@ -624,6 +749,7 @@ mod tests {
             log_format: LogFormat::Text,
             network,
             console: Console::new(true, 1, false),
+            checkpoint_every: 100,
         }
     }
 
@@ -643,13 +769,13 @@ mod tests {
         let args = launch_args(&["--protocol", "per-stage", "--test-stage-delay-us", "7"]);
         let scenario = scenario_of(&args);
         let launch = launch(&args, &scenario, None);
-        let coordinator = strings(launch.coordinator_args());
+        let coordinator = strings(launch.coordinator_args(false));
         assert_eq!(coordinator[0], "run");
         assert_eq!(value_of(&coordinator, "--run"), Some("r1"));
         assert_eq!(value_of(&coordinator, "--out"), Some("o"));
         assert_eq!(value_of(&coordinator, "--protocol"), Some("per-stage"));
         assert_eq!(value_of(&coordinator, "--listen"), None);
-        let agent = strings(launch.agent_args(4));
+        let agent = strings(launch.agent_args(4, false));
         assert_eq!(value_of(&agent, "--id"), Some("4"));
         assert_eq!(value_of(&agent, "--test-stage-delay-us"), Some("7"));
         // The coordinator decides the protocol; an agent follows its ticks.
@@ -658,6 +784,37 @@ mod tests {
         let recorder = strings(launch.recorder_args());
         assert_eq!(recorder[0], "record");
         assert_eq!(value_of(&recorder, "--run"), Some("r1"));
+    }
+
+    #[test]
+    fn after_a_fault_every_round_process_resumes_with_the_same_checkpoints() {
+        let args = launch_args(&[]);
+        let scenario = scenario_of(&args);
+        let launch = launch(&args, &scenario, None);
+        for resume in [false, true] {
+            let coordinator = strings(launch.coordinator_args(resume));
+            let agent = strings(launch.agent_args(2, resume));
+            for a in [&coordinator, &agent] {
+                assert_eq!(value_of(a, "--checkpoint-every"), Some("100"));
+                assert_eq!(a.iter().any(|x| x == "--resume"), resume, "{a:?}");
+            }
+        }
+    }
+
+    #[test]
+    fn restarts_default_to_three_and_refuse_a_recording_or_no_preflight() {
+        assert_eq!(restarts_of(&launch_args(&[])).unwrap(), DEFAULT_RESTARTS);
+        assert_eq!(restarts_of(&launch_args(&["--restarts", "0"])).unwrap(), 0);
+        assert_eq!(restarts_of(&launch_args(&["--record"])).unwrap(), 0);
+        for flag in ["--record", "--no-preflight"] {
+            let e = restarts_of(&launch_args(&[flag, "--restarts", "2"])).unwrap_err();
+            assert!(e.to_string().contains(flag), "{e}");
+            assert!(e.downcast_ref::<BadFlags>().is_some());
+        }
+        let args = launch_args(&["--restarts", "0"]);
+        assert_eq!(checkpoint_every_of(&args, &scenario_of(&args), 0), 0);
+        let args = launch_args(&["--restarts", "0", "--checkpoint-every", "7"]);
+        assert_eq!(checkpoint_every_of(&args, &scenario_of(&args), 0), 7);
     }
 
     #[test]
@@ -670,10 +827,10 @@ mod tests {
             key_env: None,
         };
         let launch = launch(&args, &scenario, Some(&network));
-        let coordinator = strings(launch.coordinator_args());
+        let coordinator = strings(launch.coordinator_args(false));
         assert_eq!(value_of(&coordinator, "--listen"), Some("tcp/0.0.0.0:7447"));
         assert_eq!(value_of(&coordinator, "--transport"), Some("zenoh"));
-        let agent = strings(launch.agent_args(0));
+        let agent = strings(launch.agent_args(0, false));
         assert_eq!(value_of(&agent, "--connect"), Some("tcp/127.0.0.1:7447"));
     }
 
@@ -692,7 +849,7 @@ mod tests {
             },
         };
         let children = launch(&args, &scenario, None)
-            .children(&placed, Path::new("/bin/true"))
+            .children(&placed, Path::new("/bin/true"), false)
             .unwrap();
         let labels: Vec<&str> = children.iter().map(ChildSpec::label).collect();
         let mut expected = vec!["coordinator".to_owned(), "recorder".to_owned()];

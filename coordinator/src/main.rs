@@ -3,6 +3,7 @@
 //! code together.
 
 mod analysis;
+mod checkpoints;
 mod clean;
 mod cli;
 mod clock;
@@ -12,6 +13,7 @@ mod observe;
 mod output_dir;
 mod plan;
 mod record;
+mod recovery;
 mod report;
 mod scaffold;
 mod simulate;
