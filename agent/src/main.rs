@@ -9,8 +9,8 @@
 //! `--resume` it starts from its checkpoint at the run's global checkpoint instead, its
 //! trajectory cut back to it. Exit codes: 0 on `Stop`, 1 on a runtime failure (a fault a
 //! restart from the checkpoint can clear), 2 on bad input (a refused output directory,
-//! trajectory file or checkpoint included), 3 when the computation itself failed (a
-//! non-finite value: a restart would fail the same way).
+//! trajectory file or checkpoint included), 3 when a restart would fail the same way (a
+//! non-finite value, a checkpoint that cannot be written).
 
 mod delay;
 mod sink;
@@ -99,14 +99,19 @@ fn main() -> ExitCode {
     }
 }
 
-/// 3 when the engine failed (a restart would compute the same), 1 for any other runtime
+/// 3 when a restart would fail the same way (the engine failed: it would compute the same;
+/// a checkpoint could not be written: a full disk stays full), 1 for any other runtime
 /// failure.
 fn exit_code(e: &anyhow::Error) -> u8 {
+    fn recurs<E: std::error::Error>(e: Option<&AgentError<E>>) -> bool {
+        matches!(
+            e,
+            Some(AgentError::Engine { .. } | AgentError::Checkpoint { .. })
+        )
+    }
     let computation = e.chain().any(|c| {
-        let engine = c.downcast_ref::<AgentError<IpcError>>();
-        let engine_z = c.downcast_ref::<AgentError<ZenohError>>();
-        matches!(engine, Some(AgentError::Engine { .. }))
-            || matches!(engine_z, Some(AgentError::Engine { .. }))
+        recurs(c.downcast_ref::<AgentError<IpcError>>())
+            || recurs(c.downcast_ref::<AgentError<ZenohError>>())
     });
     if computation {
         3

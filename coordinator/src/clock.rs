@@ -257,7 +257,15 @@ fn drive_over<T: Transport>(
     println!("{SERVICES_READY} {}", cfg.run_id);
     std::io::Write::flush(&mut std::io::stdout())?;
     tracing::info!(run = %cfg.run_id, agents = cfg.n_agents, ticks = plan.schedule.len(), stages = plan.stages, "services created; waiting for agents");
-    let outcome = drive::run_clock(&mut link, plan, on_tick, |_| {})?;
+    let outcome = match drive::run_clock(&mut link, plan, on_tick, |_| {}) {
+        Ok(outcome) => outcome,
+        // A checkpoint that cannot be written, or is not of this run's schedule, would fail
+        // a restart the same way.
+        Err(e @ drive::ClockError::Checkpoint { .. }) => {
+            return Err(ComputationFailed(e.to_string()).into())
+        }
+        Err(e) => return Err(e.into()),
+    };
     drop(link);
     Ok(outcome)
 }

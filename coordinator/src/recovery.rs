@@ -31,6 +31,9 @@ pub struct Recovery {
     pub records: Vec<RestartRecord>,
     /// When the fault of the newest recovery was seen, until its run completes a tick.
     pending: Option<Instant>,
+    /// The coordinator's record of the last failed attempt: the run's, if no later attempt
+    /// writes one.
+    last_record: Option<RunRecord>,
 }
 
 /// What the launcher does after a failed attempt.
@@ -48,6 +51,7 @@ impl Recovery {
             max,
             records: Vec::new(),
             pending: None,
+            last_record: None,
         }
     }
 
@@ -71,6 +75,13 @@ impl Recovery {
         let Some((child, exit)) = restartable(e) else {
             return Next::Stop(None);
         };
+        // The coordinator's judgement, when it wrote one: a failure of the computation, or a
+        // refused sample, would recur.
+        let record = RunRecord::read(&out.join(output::SUMMARY_FILE)).ok();
+        let failure = record.as_ref().and_then(|r| r.failure.clone());
+        if failure.as_ref().is_some_and(|f| !f.transient) {
+            return Next::Stop(None);
+        }
         if self.records.len() as u32 >= self.max {
             let why = format!("no restart left ({} used)", self.records.len());
             return Next::Stop(Some(why));
@@ -79,8 +90,6 @@ impl Recovery {
             Ok(g) => g,
             Err(why) => return Next::Stop(Some(format!("cannot resume: {why}"))),
         };
-        let record = RunRecord::read(&out.join(output::SUMMARY_FILE)).ok();
-        let failure = record.and_then(|r| r.failure);
         let (process, tick, cause) = match &failure {
             Some(f) => {
                 let process = if f.agent == u32::MAX {
@@ -109,8 +118,12 @@ impl Recovery {
             self.max,
             global.ticks
         );
-        // The coordinator's record of the failed attempt is not the run's.
-        let _ = std::fs::remove_file(out.join(output::SUMMARY_FILE));
+        // The coordinator's record of the failed attempt is not the run's (it is kept in
+        // case no later attempt writes one).
+        if record.is_some() {
+            self.last_record = record;
+            let _ = std::fs::remove_file(out.join(output::SUMMARY_FILE));
+        }
         self.records.push(RestartRecord {
             process,
             tick,
@@ -130,10 +143,11 @@ impl Recovery {
         }
     }
 
-    /// Adds the recoveries to the run's `summary.json`, if there is one.
+    /// Adds the recoveries to the run's `summary.json` (the last failed attempt's record if
+    /// the last attempt wrote none).
     pub fn record_in(&self, out: &Path) {
         let path = out.join(output::SUMMARY_FILE);
-        let Ok(mut record) = RunRecord::read(&path) else {
+        let Some(mut record) = RunRecord::read(&path).ok().or(self.last_record.clone()) else {
             return;
         };
         record.restarts = self.records.clone();

@@ -218,6 +218,20 @@ fn tick_timing(run: &RunData, dir: &Path) -> Result<Option<Outcome>, ReportError
         speed.unwrap_or(1.0),
         speed.is_some(),
     );
+    let recoveries: Vec<(f64, String)> = r
+        .restarts
+        .iter()
+        .map(|x| (x.t, x.process.clone()))
+        .collect();
+    let fig = fig.with_recoveries(r.t0, r.big_t, &recoveries);
+    let recovered = match recoveries.len() {
+        0 => String::new(),
+        n => format!(
+            " The run recovered from {n} fault{} (summary.json's restarts): a dashed vertical \
+             line at the tick in progress at each, where the lateness of the recovery starts.",
+            if n == 1 { "" } else { "s" }
+        ),
+    };
     let kept = match &r.pace {
         Some(p) => format!(
             " Paced at speed {}: every tick was on time up to t_kept = {} (eps_kept = {:.3e}); \
@@ -238,7 +252,7 @@ fn tick_timing(run: &RunData, dir: &Path) -> Result<Option<Outcome>, ReportError
          and its measured latency (release to last report, from clock.csv), against \
          T + t0 − t on log-log axes. With ticks uniform in the natural clock the spacing \
          shrinks like T − t, so for a given latency there is a last instant the system keeps \
-         up with: where the curves cross.{kept}"
+         up with: where the curves cross.{kept}{recovered}"
     );
     write(Kind::TickTiming, &fig, dir, caption, &[]).map(Some)
 }

@@ -1,6 +1,7 @@
 //! The real-time figure: each tick's spacing (its time budget at the run's pace) against
 //! `T - t`, next to the tick latency the coordinator measured (`clock.csv`), on log-log axes.
-//! Where latency rises above the spacing, the run can no longer keep real time.
+//! Where latency rises above the spacing, the run can no longer keep real time. Each recovery
+//! of the run (`summary.json`'s `restarts`) is a vertical line at the tick it resumed.
 
 use super::style::{self, Curve};
 use crate::axis::{decades, Axis, Labels, LogAxis};
@@ -20,6 +21,8 @@ pub struct Timing {
     budget: Vec<f64>,
     latency: Vec<f64>,
     first_late: Option<f64>,
+    /// Each recovery: where on the x axis, and its label.
+    recoveries: Vec<(f64, String)>,
     notes: Vec<String>,
 }
 
@@ -64,8 +67,22 @@ impl Timing {
             budget,
             latency,
             first_late,
+            recoveries: Vec::new(),
             notes,
         }
+    }
+
+    /// The same figure with a vertical line at each recovery: `(t, process)`, the start of
+    /// the tick in progress at the fault and the process at fault.
+    pub fn with_recoveries(mut self, t0: f64, big_t: f64, recoveries: &[(f64, String)]) -> Self {
+        for (t, process) in recoveries {
+            let rest = t0 + big_t - t;
+            if rest > 0.0 {
+                self.recoveries
+                    .push((-rest.log10(), format!("recovery ({process})")));
+            }
+        }
+        self
     }
 }
 
@@ -104,6 +121,9 @@ impl Picture for Timing {
         )?;
         if let Some(x) = self.first_late {
             style::vline(&mut chart, x, "first late tick")?;
+        }
+        for (x, label) in &self.recoveries {
+            style::vline(&mut chart, *x, label)?;
         }
         style::legend(&mut chart, SeriesLabelPosition::LowerLeft)?;
         Ok(())

@@ -6,7 +6,7 @@ use crate::error::IpcError;
 use crate::names::{iceoryx_config, run_prefix, SHM_DIR};
 use crate::wait::list_nodes;
 use iceoryx2::config::Config;
-use iceoryx2::node::NodeView;
+use iceoryx2::node::{NodeCleanupFailure, NodeView};
 use iceoryx2::prelude::*;
 use std::path::{Path, PathBuf};
 
@@ -45,6 +45,10 @@ pub fn cleanup_run(run_id: &str) -> Result<CleanupReport, IpcError> {
     for view in dead {
         match view.try_remove_stale_resources() {
             Ok(()) => report.dead_nodes_removed += 1,
+            // Another process (a surviving peer of the dead node) removed them first.
+            Err(NodeCleanupFailure::ResourcesAlreadyCleanedUp) => {
+                tracing::debug!(run_id, "a dead node's resources were already removed");
+            }
             Err(e) => {
                 tracing::warn!(run_id, "stale resources of a dead node not removed: {e:?}");
                 report.dead_nodes_failed += 1;

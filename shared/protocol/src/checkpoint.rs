@@ -81,7 +81,9 @@ pub struct CoordinatorState {
     pub source: SourceState,
     /// Stage rounds completed.
     pub rounds: usize,
-    /// The tick log so far.
+    /// The tick log so far. Not in the state's serde form: it grows with the run, so a
+    /// checkpoint keeps it apart (an append-only log whose length the checkpoint records).
+    #[serde(skip)]
     pub timings: Vec<TickTiming>,
     /// The wall-clock instant of the start-up barrier, in nanoseconds since the Unix epoch:
     /// a resumed run keeps its pace from it, so the time a recovery took shows as lateness.

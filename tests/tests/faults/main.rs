@@ -6,6 +6,8 @@
 //! | module | what |
 //! |---|---|
 //! | `matrix` | the fault table: an agent killed, an agent hung (SIGSTOP), the coordinator killed (under the launcher and started by hand), an agent that reports a non-finite state, each over transport {iceoryx2, zenoh} x protocol {per-stage, per-tick} x pace {asfast, realtime:0.1}; a seeded sample by default, the whole table with `scripts/faults.sh`; and 20 random kill points (long) |
+//! | `checkpoints` | a run resumed by hand (`coordinator run --resume`, `agent --resume`) byte-identical; checkpoints refused (a flipped bit, another run, another scenario); a full disk during a checkpoint; a checkpoint directory that cannot be written; `--restarts` with `--no-preflight` |
+//! | `recovery` | fault survival (`launch --restarts`): 20 seeded kill points (agents and the coordinator, SIGKILL and a SIGSTOP hang) over iceoryx2 per-tick and per-stage and over zenoh, for Example 1, Example 2 and a data scenario, each completing byte-identical to an undisturbed run (long); two faults in one run; restarts used up |
 //! | `iceoryx2` | faults only iceoryx2 has: foreign publishers, a second launch with a live run's id |
 //! | `zenoh` | faults only zenoh has: foreign sessions, a wrong endpoint, a port in use, another wire version |
 //! | `leftovers` | what a crashed run or a killed launcher leaves, and who removes it |
@@ -16,7 +18,9 @@
 //! takes [`serial`]: the liveness bounds should not depend on what else runs on the two
 //! cores, and a launch's start-up clean would remove the leftovers `leftovers` looks at.
 
+mod checkpoints;
 mod iceoryx2;
 mod leftovers;
 mod matrix;
+mod recovery;
 mod zenoh;

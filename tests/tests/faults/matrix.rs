@@ -125,7 +125,7 @@ impl fmt::Display for Case {
 }
 
 /// SplitMix64: reproducible draws from a printed seed.
-struct Rng(u64);
+pub(super) struct Rng(pub(super) u64);
 
 impl Rng {
     fn next(&mut self) -> u64 {
@@ -136,13 +136,13 @@ impl Rng {
         z ^ (z >> 31)
     }
 
-    fn below(&mut self, n: usize) -> usize {
+    pub(super) fn below(&mut self, n: usize) -> usize {
         (self.next() % n as u64) as usize
     }
 }
 
 /// The seed in `var`, or one drawn from the clock; printed either way.
-fn seed(var: &str) -> u64 {
+pub(super) fn seed(var: &str) -> u64 {
     let seed = std::env::var(var)
         .ok()
         .map(|s| {
@@ -353,7 +353,9 @@ fn spawn_launch_of(
     link: &Link,
     extra: &[&str],
 ) -> Proc {
+    // The fault table is today's fail-stop; `recovery` restarts.
     let mut all = flags(case, true);
+    all.extend(["--restarts", "0"]);
     if let Link::Zenoh { endpoint, .. } = link {
         all.extend(["--transport", "zenoh", "--listen", endpoint.as_str()]);
     }

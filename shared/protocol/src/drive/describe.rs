@@ -122,8 +122,10 @@ pub(super) fn step_failure(k: u64, e: &StepError) -> Failure {
     }
 }
 
-/// The failure of the coordinator's checkpoint after `tick` (agent `u32::MAX`).
-pub(super) fn checkpoint_failure(tick: &Tick, message: String) -> Failure {
+/// The failure of the coordinator's checkpoint after `tick`, the `ticks`-th (agent
+/// `u32::MAX`); `cause` names the file.
+pub(super) fn checkpoint_failure(tick: &Tick, ticks: usize, cause: String) -> Failure {
+    let message = format!("cannot write the checkpoint after {ticks} ticks: {cause}");
     tracing::error!(tick = tick.k, "{message}; stopping the run for everyone");
     Failure {
         agent: u32::MAX,

@@ -163,7 +163,8 @@ pub fn run_clock_on<P: CoordinatorPort>(
         // Every agent saved its state before the first tick before announcing ready.
         if let Err(e) = save(&source, rounds, &timings) {
             let _ = port.abort();
-            return Err(ClockError::Checkpoint { message: e });
+            let message = format!("cannot write the checkpoint after 0 ticks: {e}");
+            return Err(ClockError::Checkpoint { message });
         }
     }
     let failure = loop {
@@ -185,7 +186,7 @@ pub fn run_clock_on<P: CoordinatorPort>(
         }
         // Every agent reported the tick, so every agent's checkpoint of it is on disk.
         if let Err(message) = save(&source, rounds, &timings) {
-            break Some(describe::checkpoint_failure(&tick, message));
+            break Some(describe::checkpoint_failure(&tick, timings.len(), message));
         }
     };
     let wall_seconds = pacer.elapsed_s();

@@ -4,6 +4,8 @@
 //! that they exist once and these tests need no process harness.
 
 #![allow(dead_code)]
+// Not every test uses both helper modules.
+#![allow(unused_imports)]
 
 #[path = "../../../../tests/src/files.rs"]
 mod files;
