@@ -32,7 +32,7 @@ struct Neighbour {
     buffer: NeighbourBuffer,
     /// Received and not yet offered to the buffer, in arrival order.
     arrived: VecDeque<(Tag, Vec<f64>)>,
-    /// Its initial estimate has arrived at least once (the start-up barrier's proof).
+    /// An estimate of it has arrived at least once (the start-up barrier's proof).
     heard: bool,
     /// Its liveliness key.
     alive_key: String,
@@ -119,7 +119,9 @@ pub struct ZenohAgent {
     estimates: Outlet,
     keys: Option<Outlet>,
     own_key: Option<[u8; KEY_LEN]>,
-    initial: Option<Vec<f64>>,
+    /// Its first estimate and the round it is for (the run's first round, or a resumed run's
+    /// boundary), repeated until the first tick.
+    initial: Option<(Tag, Vec<f64>)>,
     phase: Phase,
     /// The last round the clock asked for.
     last: Option<Tag>,
@@ -322,7 +324,9 @@ impl ZenohAgent {
                         header.agent
                     )));
                 }
-                n.heard |= header.tag() == Tag::START;
+                // Any estimate proves the route (a resumed run's first one is tagged with its
+                // boundary, not the run's first round).
+                n.heard = true;
                 n.arrived.push_back((header.tag(), varpi));
             }
             (Feed::Key(p), NetMessage::Key(PublicKey { agent, key: value })) => {
@@ -367,8 +371,8 @@ impl ZenohAgent {
                 key,
             }))?;
         }
-        if let Some(initial) = &self.initial {
-            self.send_estimate(Tag::START, initial)?;
+        if let Some((tag, initial)) = &self.initial {
+            self.send_estimate(*tag, initial)?;
         }
         Ok(())
     }
@@ -457,8 +461,8 @@ impl AgentPort for ZenohAgent {
                 self.cfg.dim
             )));
         }
-        if tag == Tag::START {
-            self.initial = Some(varpi.to_vec());
+        if self.phase == Phase::Gathering && self.initial.is_none() {
+            self.initial = Some((tag, varpi.to_vec()));
         }
         self.send_estimate(tag, varpi)
     }

@@ -66,7 +66,7 @@ struct Case {
 /// The scenarios of these tests: Example 1, Example 2 and a data scenario, each with a
 /// 1 s stage deadline (a hang is found in a second) and a 1 s zenoh lease.
 fn scenarios() -> Vec<(&'static str, PathBuf)> {
-    ["paper-example1", "paper-example2", "diabetes-ring6"]
+    ["paper-example1", "paper-example2", "breast-cancer-ring6"]
         .into_iter()
         .map(|name| {
             let dir = scenario_copy(name, &format!("recovery-{name}"));
@@ -298,10 +298,11 @@ fn a_recovery_under_pace_shows_as_lateness_and_a_deadline_stops_the_run() {
         victims: vec![],
     };
     // on_late = "report": the run completes; the first tick after the resumed checkpoint is
-    // late, by the time the recovery took.
+    // late, by the time the recovery took. The fault comes early, where a tick's spacing
+    // (about 100 ms of wall time at this pace) leaves a loaded machine room to keep up.
     let out = scratch("recovery-pace");
     let mut launcher = spawn(&case, &out, &run, &Link::Iceoryx2, &pace);
-    launcher.wait_for_rows(&out, 1, 150, LIMIT);
+    launcher.wait_for_rows(&out, 1, 40, LIMIT);
     signal(agent_pid(&run, 2), libc::SIGKILL);
     let (status, stderr) = launcher.finish(LIMIT, "launcher");
     assert!(status.success(), "{stderr}");
@@ -338,7 +339,7 @@ fn a_recovery_under_pace_shows_as_lateness_and_a_deadline_stops_the_run() {
     };
     let out = scratch("recovery-pace-deadline");
     let mut launcher = spawn(&case, &out, &run, &Link::Iceoryx2, &pace);
-    launcher.wait_for_rows(&out, 1, 150, LIMIT);
+    launcher.wait_for_rows(&out, 1, 40, LIMIT);
     signal(agent_pid(&run, 2), libc::SIGKILL);
     let (status, stderr) = launcher.finish(LIMIT, "launcher");
     assert!(
