@@ -189,6 +189,7 @@ const LAYERS: [Layer; 12] = [
             "dptco-engine",
             "dptco-wire",
             "dptco-protocol",
+            "dptco-os",
             "zenoh",
             "blake3",
             "thiserror",

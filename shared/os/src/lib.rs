@@ -8,7 +8,8 @@
 //! - [`append_file`]: the trajectory's append-only file, written through a shared mapping;
 //! - [`process`]: whether a process exists, and signals;
 //! - [`fd`]: a descriptor that child processes inherit (the output directory's lock);
-//! - [`limits`]: the open-file limit.
+//! - [`limits`]: the open-file limit;
+//! - [`socket`]: the process's TCP sockets closed without blocking (no `SO_LINGER`).
 //!
 //! Linux only. Knows nothing of dptco's data: no scenario, no transport, no file format.
 
@@ -19,3 +20,4 @@ pub mod placement;
 pub mod probe;
 pub mod process;
 pub mod sched;
+pub mod socket;

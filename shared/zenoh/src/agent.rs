@@ -6,7 +6,9 @@
 use crate::coordinator::REPEAT;
 use crate::error::ZenohError;
 use crate::keys;
-use crate::session::{open_session, Feed, Inbox, Incoming, Outlet, Role, SessionSpec};
+use crate::session::{
+    open_session, stop_lingering, Feed, Inbox, Incoming, Outlet, Role, SessionSpec,
+};
 use crate::transport::ZenohLink;
 use dptco_protocol::neighbours::{Missing, NeighbourBuffer, Offered};
 use dptco_protocol::transport::{AgentPort, Command, RunConfig, KEY_LEN};
@@ -153,6 +155,8 @@ impl ZenohAgent {
             lease: link.lease,
             timeout: deadline.saturating_duration_since(Instant::now()),
         })?;
+        // A client's session is open once its link to the coordinator is up.
+        stop_lingering("agent");
         let inbox = Inbox::new();
         let read = &cfg.neighbours[agent];
         let subscriptions = subscribe(&inbox, &session, run, read, link.key_exchange)?;
@@ -636,6 +640,7 @@ impl AgentPort for ZenohAgent {
 
 impl Drop for ZenohAgent {
     fn drop(&mut self) {
+        stop_lingering("agent");
         if let Err(e) = self.session.close().wait() {
             tracing::debug!(agent = self.agent, "closing the session: {e}");
         }

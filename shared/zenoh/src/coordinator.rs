@@ -4,7 +4,9 @@
 
 use crate::error::ZenohError;
 use crate::keys;
-use crate::session::{open_session, Feed, Inbox, Incoming, Outlet, Role, SessionSpec};
+use crate::session::{
+    open_session, stop_lingering, Feed, Inbox, Incoming, Outlet, Role, SessionSpec,
+};
 use crate::transport::ZenohLink;
 use dptco_engine::clock::Tick;
 use dptco_protocol::transport::{
@@ -31,8 +33,8 @@ pub(crate) const REPEAT: Duration = Duration::from_millis(100);
 const LINGER: Duration = Duration::from_secs(3);
 
 /// After `Abort`, the same, shorter: an agent that misses the abort still sees the
-/// coordinator's token go. (After a partition the hub's routing can stall on the lost link
-/// until the session closes, so that no leave report gets through and the whole wait passes.)
+/// coordinator's token go. (After a partition the agents cut off cannot answer, so the wait
+/// ends when their tokens go; `session::stop_lingering` says what once stalled it instead.)
 const LINGER_AFTER_ABORT: Duration = Duration::from_secs(1);
 
 /// Where each agent is in the run, as the coordinator saw it.
@@ -123,6 +125,10 @@ impl ZenohCoordinator {
             Some(Incoming::Liveliness { key, alive }) => {
                 if let Some(agent) = keys::index_after(&key, &self.alive_prefix) {
                     if let Some(m) = self.members.get_mut(agent) {
+                        // An agent's token comes over its link, which exists by now.
+                        if alive && !m.alive {
+                            stop_lingering("coordinator");
+                        }
                         m.gone |= m.alive && !alive;
                         m.alive = alive;
                     }
@@ -295,6 +301,7 @@ impl Drop for ZenohCoordinator {
                 tracing::warn!(run = %self.cfg.run_id, "abort on drop failed: {e}");
             }
         }
+        stop_lingering("coordinator");
         if let Err(e) = self.session.close().wait() {
             tracing::debug!(run = %self.cfg.run_id, "closing the session: {e}");
         }

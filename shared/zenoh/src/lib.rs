@@ -47,6 +47,13 @@
 //! coordinator. Every wait has a deadline. An agent waits for a neighbour's estimate after the
 //! tick is in, because across hosts the two travel on different links.
 //!
+//! A lost link must not hold a process up once the lease has fired: zenoh's TCP links are made
+//! to close without lingering ([`session::stop_lingering`]; zenoh gives them a 10 s
+//! `SO_LINGER`, under which closing a link to an unreachable host blocks zenoh's receiving
+//! threads), and an agent's attempt to reopen its link, which closing its session waits for, is
+//! bounded (2 s instead of zenoh's 10 s). Every process of a partitioned run exits within the
+//! lease + 5 s of the cut (RELIABILITY.md).
+//!
 //! # What a foreign session can do
 //!
 //! Anyone who can reach the endpoint can open a session and publish on any key. A sample that

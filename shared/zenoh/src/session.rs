@@ -20,6 +20,13 @@ use zenoh::{Config, Session, Wait};
 /// How long the hub tries to listen on its endpoint before it gives up.
 const LISTEN_TIMEOUT_MS: u64 = 1000;
 
+/// How long one attempt of a member to open its link may take (zenoh's 10 s by default). Once
+/// the coordinator's link is lost a client tries to reconnect, and closing its session waits for
+/// that attempt: towards a host that drops packets without an answer, for this long. A link
+/// opens in a few round trips; a failed attempt at the start is retried until the connect
+/// timeout.
+const OPEN_ATTEMPT_TIMEOUT_MS: u64 = 2000;
+
 /// Which end of the star a session is.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Role {
@@ -85,6 +92,11 @@ pub fn config_of(spec: &SessionSpec<'_>) -> Result<Config, ZenohError> {
                 "{ period_init_ms: 100, period_max_ms: 500, period_increase_factor: 2 }".into(),
             )?;
             set(&mut config, "listen/endpoints", "[]".into())?;
+            set(
+                &mut config,
+                "transport/unicast/open_timeout",
+                OPEN_ATTEMPT_TIMEOUT_MS.to_string(),
+            )?;
         }
     }
     set(&mut config, "scouting/multicast/enabled", "false".into())?;
@@ -128,6 +140,22 @@ pub fn open_session(spec: &SessionSpec<'_>) -> Result<Session, ZenohError> {
         endpoint: spec.endpoint.to_owned(),
         cause: e.into(),
     })
+}
+
+/// Makes the TCP links of this process's session close without blocking: zenoh 1.10 sets
+/// `SO_LINGER` to 10 s on every TCP link, so closing a link whose peer is unreachable (a host
+/// cut off, once the lease expires) blocks the zenoh thread that drops it for 10 s. Those are
+/// the two workers of zenoh's receiving run-time, which then deliver nothing (no report, no
+/// leave message) and hold up the session's close. Call this whenever a link was added (the
+/// links that exist are changed, later ones are not) and before closing the session. A failure
+/// is logged, not returned: the run goes on, only its end after a partition is slower.
+pub fn stop_lingering(process: &str) {
+    match dptco_os::socket::stop_lingering() {
+        Ok(changed) => {
+            tracing::trace!(process, changed, "TCP links set to close without lingering")
+        }
+        Err(e) => tracing::debug!(process, "cannot list this process's sockets: {e}"),
+    }
 }
 
 /// Fails with the operating system's reason if a TCP endpoint's address cannot be bound now
@@ -380,6 +408,12 @@ mod tests {
                 assert_eq!(get(&config, key), "false", "{role:?}: {key}");
             }
             assert_eq!(get(&config, "transport/link/tx/lease"), "1500", "{role:?}");
+            // A member's attempt to open a link is bounded, so that closing it after the
+            // coordinator's link was lost does not wait zenoh's 10 s for a reconnection.
+            if role == Role::Member {
+                let open = get(&config, "transport/unicast/open_timeout");
+                assert_eq!(open, OPEN_ATTEMPT_TIMEOUT_MS.to_string());
+            }
         }
     }
 }
