@@ -156,10 +156,14 @@ impl ScenarioArgs {
     }
 }
 
-/// The log filter without `RUST_LOG`: `info`, except zenoh's own chatter (session ids,
-/// listening addresses), and its warnings, which the error that follows them repeats; only its errors show.
-pub const DEFAULT_FILTER: &str =
-    "info,zenoh=error,zenoh_transport=error,zenoh_link_tcp=error,zenoh_config=error,zenoh_util=error";
+/// The log filter without `RUST_LOG`: `info`, and nothing of zenoh's own (the targets `zenoh`,
+/// `zenoh_transport`, `zenoh_link_tcp`, ...: a directive matches every target it begins). zenoh's
+/// internal lines speak of its internals (session ids, routing tables, `Received Data for unknown
+/// key_expr` while a session winds down) and end with the path of zenoh's source where it was
+/// built; what a run needs to say about zenoh it says itself, in the error of the call that failed
+/// (`dptco_zenoh::ZenohError`, without those paths). `RUST_LOG` replaces this filter, so
+/// `RUST_LOG=info,zenoh=warn` (or `debug`) shows them again.
+pub const DEFAULT_FILTER: &str = "info,zenoh=off";
 
 /// Log output format on stderr.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
@@ -174,7 +178,7 @@ impl LogFormat {
     /// Start `tracing` on stderr in this format; `RUST_LOG` sets the filter (default [`DEFAULT_FILTER`]).
     pub fn init(self) {
         let filter = tracing_subscriber::EnvFilter::try_from_default_env()
-            .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new(DEFAULT_FILTER));
+            .unwrap_or_else(|_| default_filter());
         let builder = tracing_subscriber::fmt()
             .with_env_filter(filter)
             .with_writer(std::io::stderr);
@@ -191,5 +195,75 @@ impl LogFormat {
             LogFormat::Json => "json",
         };
         ["--log-format".into(), name.into()]
+    }
+}
+
+/// [`DEFAULT_FILTER`] as a filter.
+fn default_filter() -> tracing_subscriber::EnvFilter {
+    tracing_subscriber::EnvFilter::new(DEFAULT_FILTER)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::sync::{Arc, Mutex};
+
+    /// A writer that keeps what the subscriber writes.
+    #[derive(Clone, Default)]
+    struct Captured(Arc<Mutex<Vec<u8>>>);
+
+    impl std::io::Write for Captured {
+        fn write(&mut self, buf: &[u8]) -> std::io::Result<usize> {
+            self.0.lock().unwrap().extend_from_slice(buf);
+            Ok(buf.len())
+        }
+        fn flush(&mut self) -> std::io::Result<()> {
+            Ok(())
+        }
+    }
+
+    /// What the events of `emit` print under `filter`.
+    fn printed(filter: tracing_subscriber::EnvFilter, emit: impl FnOnce()) -> String {
+        let out = Captured::default();
+        let writer = out.clone();
+        let subscriber = tracing_subscriber::fmt()
+            .with_env_filter(filter)
+            .with_ansi(false)
+            .with_writer(move || writer.clone())
+            .finish();
+        tracing::subscriber::with_default(subscriber, emit);
+        let bytes = out.0.lock().unwrap().clone();
+        String::from_utf8(bytes).unwrap()
+    }
+
+    /// zenoh's events, at any level and from any of its crates, as zenoh writes them.
+    fn zenoh_events() {
+        tracing::error!(
+            target: "zenoh::api::session",
+            "Received Data for unknown key_expr: Remote resource 1 not found at src/api/session.rs:299."
+        );
+        tracing::warn!(target: "zenoh_transport::unicast", "link expired");
+        tracing::info!(target: "zenoh_link_tcp", "listening");
+        tracing::info!(target: "dptco_zenoh::coordinator", "our own line");
+        tracing::info!(target: "coordinator::clock", "the coordinator's line");
+    }
+
+    #[test]
+    fn the_default_filter_keeps_zenoh_s_own_lines_out_and_ours_in() {
+        let text = printed(default_filter(), zenoh_events);
+        assert!(text.contains("our own line"), "{text}");
+        assert!(text.contains("the coordinator's line"), "{text}");
+        for gone in ["unknown key_expr", ".rs:", "link expired", "listening"] {
+            assert!(!text.contains(gone), "`{gone}` printed: {text}");
+        }
+    }
+
+    #[test]
+    fn a_filter_that_asks_for_zenoh_s_lines_shows_them() {
+        let filter = tracing_subscriber::EnvFilter::new("info,zenoh=warn");
+        let text = printed(filter, zenoh_events);
+        assert!(text.contains("unknown key_expr"), "{text}");
+        assert!(text.contains("link expired"), "{text}");
+        assert!(!text.contains("listening"), "{text}");
     }
 }
