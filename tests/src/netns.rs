@@ -120,6 +120,20 @@ fn pids_in(ns: &str) -> Vec<i32> {
         .collect()
 }
 
+/// How [`Hosts::cut`] cuts a host off.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Cut {
+    /// The hub's end of the host's veth pair taken down (`ip link set to-b down` in A), on the
+    /// coordinator's side.
+    HubEnd,
+    /// The host's own end taken down (`ip link set to-a down` in B), on the agents' side.
+    HostEnd,
+    /// Both ends left up and every frame between them lost without an answer, as behind a
+    /// broken cable past a switch: each end's neighbour entry for the other points to a
+    /// hardware address no one has.
+    Silent,
+}
+
 static COUNTER: AtomicUsize = AtomicUsize::new(0);
 
 /// Three network namespaces joined by veth pairs (see the module doc); removed, with their
@@ -202,15 +216,41 @@ impl Hosts {
         c
     }
 
-    /// Take host `host`'s link to the hub down on the hub's side (`ip link set to-b down` in
-    /// A): from then on the host can neither send to nor receive from the others.
-    pub fn cut(&self, host: Host) {
-        let dev = match host {
+    /// Cuts host `host` off from the others (a partition) in the way `cut` says: from then on
+    /// it can neither send to nor receive from the hub, nor through it from the third host.
+    pub fn cut(&self, host: Host, cut: Cut) {
+        let (hub_dev, hub_addr, host_addr) = match host {
             Host::A => panic!("A is the hub; cut B or C"),
-            Host::B => "to-b",
-            Host::C => "to-c",
+            Host::B => ("to-b", "10.213.1.1", "10.213.1.2"),
+            Host::C => ("to-c", "10.213.2.1", "10.213.2.2"),
         };
-        ip(&["-n", self.ns(Host::A), "link", "set", dev, "down"]);
+        let (a, other) = (self.ns(Host::A), self.ns(host));
+        match cut {
+            Cut::HubEnd => ip(&["-n", a, "link", "set", hub_dev, "down"]),
+            Cut::HostEnd => ip(&["-n", other, "link", "set", "to-a", "down"]),
+            Cut::Silent => {
+                // Each end sends its frames to a hardware address no one has; the other end
+                // drops them, and no error comes back.
+                for (ns, dev, peer, mac) in [
+                    (a, hub_dev, host_addr, "02:00:00:00:00:0b"),
+                    (other, "to-a", hub_addr, "02:00:00:00:00:0a"),
+                ] {
+                    ip(&[
+                        "-n",
+                        ns,
+                        "neigh",
+                        "replace",
+                        peer,
+                        "lladdr",
+                        mac,
+                        "dev",
+                        dev,
+                        "nud",
+                        "permanent",
+                    ]);
+                }
+            }
+        }
     }
 
     /// Kills (by pid) whatever still runs inside the namespaces, then deletes them (which
@@ -268,6 +308,9 @@ pub struct NetRun<'a> {
 
 impl NetRun<'_> {
     fn common(&self, c: &mut Command) {
+        // Each process logs what a user sees by default (the tests check that zenoh's own
+        // lines stay out of it).
+        c.env_remove("RUST_LOG");
         c.arg("--scenario")
             .arg(self.scenario)
             .args(["--run", self.run, "--out"])

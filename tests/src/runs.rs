@@ -362,3 +362,68 @@ pub fn assert_refused(o: &Output, case: &str, out: &Path, run: &str, words: &[&s
     eprintln!("{case}: refused: {}", stderr.trim_end());
     stderr
 }
+
+/// The lines of a process's `output` that zenoh wrote rather than dptco: a log line whose
+/// target is one of zenoh's crates (`zenoh::api::session:`, `zenoh_transport::...`), or any
+/// line naming a Rust source location (`session.rs:299`, which zenoh appends to its errors).
+/// Colour codes are ignored; dptco's own targets (`dptco_zenoh::...`) do not count.
+pub fn zenoh_internal_lines(output: &str) -> Vec<String> {
+    strip_colours(output)
+        .lines()
+        .filter(|line| {
+            let zenoh_target = line.split_whitespace().any(|word| {
+                let Some((head, _)) = word.split_once("::") else {
+                    return false;
+                };
+                head.starts_with("zenoh")
+                    && head.chars().all(|c| c.is_ascii_lowercase() || c == '_')
+            });
+            zenoh_target || names_a_source_location(line)
+        })
+        .map(str::to_owned)
+        .collect()
+}
+
+/// Whether `line` holds `.rs:` followed by a digit.
+fn names_a_source_location(line: &str) -> bool {
+    line.match_indices(".rs:")
+        .any(|(i, m)| line[i + m.len()..].starts_with(|c: char| c.is_ascii_digit()))
+}
+
+/// `text` without ANSI escape sequences (`ESC [ ... letter`).
+fn strip_colours(text: &str) -> String {
+    let mut out = String::with_capacity(text.len());
+    let mut chars = text.chars();
+    while let Some(c) = chars.next() {
+        if c == '\u{1b}' {
+            for d in chars.by_ref() {
+                if d.is_ascii_alphabetic() {
+                    break;
+                }
+            }
+        } else {
+            out.push(c);
+        }
+    }
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::zenoh_internal_lines;
+
+    #[test]
+    fn zenoh_s_own_lines_are_found_and_dptco_s_are_not() {
+        let output = "\u{1b}[2m2026-01-01T00:00:00Z\u{1b}[0m \u{1b}[31mERROR\u{1b}[0m \u{1b}[2mzenoh::api::session\u{1b}[0m\u{1b}[2m:\u{1b}[0m Received Data for unknown key_expr\n\
+            2026-01-01T00:00:00Z  WARN zenoh_transport::unicast::link: expired\n\
+            something failed at /src/zenoh-1.10.2/src/api/session.rs:299.\n\
+            \u{1b}[2mdptco_zenoh::coordinator\u{1b}[0m: abort on drop failed\n\
+            [coordinator] agent 3 left the run; zenoh_lease_ms = 1000\n\
+            see RELIABILITY.md: the rows\n";
+        let found = zenoh_internal_lines(output);
+        assert_eq!(found.len(), 3, "{found:#?}");
+        assert!(found[0].contains("zenoh::api::session"));
+        assert!(found[1].contains("zenoh_transport"));
+        assert!(found[2].contains("session.rs:299"));
+    }
+}

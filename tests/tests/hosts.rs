@@ -7,21 +7,26 @@
 //! |---|---|
 //! | Example 1, Example 2, `quadratic-ring6`: every trajectory equals `coordinator simulate` byte for byte, `coordinator summarize` completes the summary | `*_across_three_hosts_equals_simulate` |
 //! | B's link taken down mid-run: the coordinator names agent 3 or 4 and stops the run, the agents in A and C exit aborted, the agents in B exit naming the coordinator, every process within the lease + 5 s | `partition_of_host_b_is_detected_named_and_stops_every_process` |
+//! | the same during Example 1 paced at 0.05 with the default lease, B cut off on the coordinator's side, on the agents' side, or silently (frames lost, links up) | `a_paced_run_cut_off_*` |
 //!
 //! Every test also checks that nothing of the run is left (no process, no iceoryx2 file or
-//! shared memory: a zenoh run must not touch them) and that its namespaces are gone. The
+//! shared memory: a zenoh run must not touch them), that no line of zenoh's own (its log
+//! targets, its source paths) reaches any process's output, and that its namespaces are gone. The
 //! tests need root; without it they fail with a message saying so. They run one at a time
 //! ([`serial`]): the liveness bound of the partition test should not depend on what else runs.
 
-use dptco_tests::netns::{keygen, Host, Hosts, NetRun};
+use dptco_tests::netns::{keygen, Cut, Host, Hosts, NetRun};
 use dptco_tests::*;
 use std::path::Path;
 use std::time::{Duration, Instant};
 
-/// The lease of the partition test's scenario copy (`[runtime] zenoh_lease_ms`).
+/// The lease of the unpaced partition test's scenario copy (`[runtime] zenoh_lease_ms`).
 const LEASE: Duration = Duration::from_millis(1000);
-/// The partition test's liveness bound: every process exits within this after the cut.
-const PARTITION_BOUND: Duration = Duration::from_secs(6);
+/// The lease of the paced partition tests: `zenoh_lease_ms`'s default, written out.
+const DEFAULT_LEASE: Duration = Duration::from_millis(2000);
+/// The liveness bound of a partition past the lease: every process exits within the lease +
+/// 5 s of the cut, as RELIABILITY.md states.
+const AFTER_LEASE: Duration = Duration::from_secs(5);
 
 /// Runs `scenario` over zenoh across three hosts with `extra` flags and checks every
 /// trajectory against `coordinator simulate` with the same flags, byte for byte; then
@@ -53,6 +58,7 @@ fn across_three_hosts_equals_simulate(name: &str, extra: &[&str]) {
         stderr.contains("run complete"),
         "{name}: no completion line: {stderr}"
     );
+    assert_no_zenoh_lines(&coordinator, &format!("{name}: coordinator"));
     for (i, a) in agents.iter_mut().enumerate() {
         let (status, stderr) = a.finish(LIMIT, &format!("agent {}", IDS[i]));
         assert!(
@@ -60,6 +66,7 @@ fn across_three_hosts_equals_simulate(name: &str, extra: &[&str]) {
             "{name}: agent {} failed: {stderr}",
             IDS[i]
         );
+        assert_no_zenoh_lines(a, &format!("{name}: agent {}", IDS[i]));
     }
     eprintln!(
         "{name}: the run across three hosts took {:?}",
@@ -134,6 +141,15 @@ fn check_summarize_completes_the_summary(
     );
 }
 
+/// Nothing that `p` wrote (stdout and stderr) is a line of zenoh's own.
+fn assert_no_zenoh_lines(p: &Proc, name: &str) {
+    let lines = zenoh_internal_lines(&format!("{}{}", p.stdout(), p.stderr()));
+    assert!(
+        lines.is_empty(),
+        "{name}: zenoh's own lines reached the output: {lines:#?}"
+    );
+}
+
 /// None of `names` is a network namespace any more.
 fn assert_no_namespace(names: &[String]) {
     let left = dptco_tests::netns::namespaces();
@@ -183,29 +199,43 @@ fn assert_whole_lines(out: &Path) {
     }
 }
 
-/// Host B's link taken down on the hub's side mid-run (a partition). With a 1 s lease and a
-/// 30 s stage deadline, the lease is what fires: the coordinator names agent 3 or 4 ("left
-/// the run"), records it in summary.json and exits non-zero; the agents in A and C exit
-/// with the coordinator's abort; the agents in B, cut off, exit naming the coordinator once
-/// their lease expires. Every process exits within the lease + 5 s of the cut, nothing of the
-/// run remains, and the namespaces are removed.
-#[test]
-fn partition_of_host_b_is_detected_named_and_stops_every_process() {
+/// A partition of host B: what is cut, how and when.
+struct Partition {
+    /// Names the test's files and namespaces.
+    label: &'static str,
+    /// The shipped scenario, copied with `lease` and a 30 s stage deadline.
+    scenario: &'static str,
+    /// `[runtime] zenoh_lease_ms`.
+    lease: Duration,
+    /// Flags of every process.
+    flags: &'static [&'static str],
+    /// How B is cut off.
+    cut: Cut,
+    /// The cut comes once every agent has written more rows than this.
+    rows: usize,
+}
+
+/// Runs `p`: host B cut off mid-run. With a 30 s stage deadline, the lease is what fires: the
+/// coordinator names agent 3 or 4 ("left the run"), records it in summary.json and exits
+/// non-zero; the agents in A and C exit with the coordinator's abort; the agents in B, cut
+/// off, exit naming the coordinator once their lease expires. Every process exits within the
+/// lease + 5 s of the cut, none writes a line of zenoh's own, nothing of the run remains, and
+/// the namespaces are removed.
+fn partition(p: &Partition) {
     let _serial = serial();
-    let hosts = Hosts::new("part");
-    let dir = scenario_copy("quadratic-ring6", "hosts3-partition");
+    let hosts = Hosts::new(p.label);
+    let label = format!("hosts3-{}", p.label);
+    let dir = scenario_copy(p.scenario, &label);
     edit(
         &dir.join("scenario.toml"),
         "[end]",
         &format!(
             "[runtime]\nzenoh_lease_ms = {}\nstage_timeout_ms = 30000\n\n[end]",
-            LEASE.as_millis()
+            p.lease.as_millis()
         ),
     );
-    // Long enough (about 400,000 ticks) that the cut always comes mid-run.
-    let slow = ["--max-step", "0.0005"];
-    let out = scratch("hosts3-partition");
-    let key = keygen(&scratch("hosts3-partition-key"));
+    let out = scratch(&label);
+    let key = keygen(&scratch(&format!("{label}-key")));
     let run = run_id("h3part");
     let _guard = RunGuard(run.clone());
     let net = NetRun {
@@ -214,11 +244,13 @@ fn partition_of_host_b_is_detected_named_and_stops_every_process() {
         out: &out,
         run: &run,
         key: &key,
-        extra: &slow,
+        extra: p.flags,
     };
     let (mut coordinator, mut agents) = net.spawn_all(6);
     assert!(
-        wait_until(LIMIT, || IDS.iter().all(|&id| rows_written(&out, id) > 200)),
+        wait_until(LIMIT, || IDS
+            .iter()
+            .all(|&id| rows_written(&out, id) > p.rows)),
         "the run did not start: {}",
         coordinator.stderr()
     );
@@ -228,36 +260,96 @@ fn partition_of_host_b_is_detected_named_and_stops_every_process() {
         coordinator.stderr()
     );
 
-    hosts.cut(Host::B);
+    hosts.cut(Host::B, p.cut);
     let cut = Instant::now();
+    let bound = p.lease + AFTER_LEASE;
     let mut all: Vec<&mut Proc> = std::iter::once(&mut coordinator)
         .chain(agents.iter_mut())
         .collect();
-    let exits = exit_times(&mut all, cut, cut + PARTITION_BOUND);
+    let exits = exit_times(&mut all, cut, cut + bound);
     let names: Vec<String> = std::iter::once("coordinator".to_string())
         .chain(IDS.iter().map(|id| format!("agent {id}")))
         .collect();
-    for (name, (p, exit)) in names.iter().zip(all.iter().zip(&exits)) {
+    for (name, (proc, exit)) in names.iter().zip(all.iter().zip(&exits)) {
         assert!(
             exit.is_some(),
-            "{name} still running {PARTITION_BOUND:?} after the cut (lease {LEASE:?}): {}",
-            p.stderr()
+            "{}: {name} still running {bound:?} after the cut ({:?}, lease {:?}): {}",
+            p.label,
+            p.cut,
+            p.lease,
+            proc.stderr()
         );
     }
     check_how_each_process_exited(&mut coordinator, &mut agents, &run);
+    for (name, proc) in names
+        .iter()
+        .zip(std::iter::once(&coordinator).chain(&agents))
+    {
+        assert_no_zenoh_lines(proc, &format!("{}: {name}", p.label));
+    }
     let seen: Vec<String> = names
         .iter()
         .zip(&exits)
         .map(|(name, t)| format!("{name} {:.2} s", t.unwrap().as_secs_f64()))
         .collect();
-    eprintln!("partition: exits after the cut: {}", seen.join(", "));
+    eprintln!("{}: exits after the cut: {}", p.label, seen.join(", "));
 
     check_the_summary_names_agent_3_or_4(&out);
     assert_whole_lines(&out);
-    assert_nothing_left(&run, "after the partition");
+    assert_nothing_left(&run, &format!("after the partition ({})", p.label));
     let namespaces = hosts.names().to_vec();
     hosts.remove();
     assert_no_namespace(&namespaces);
+}
+
+/// Host B's link taken down on the hub's side mid-run, in a run as fast as it goes, with a
+/// 1 s lease.
+#[test]
+fn partition_of_host_b_is_detected_named_and_stops_every_process() {
+    partition(&Partition {
+        label: "part",
+        scenario: "quadratic-ring6",
+        lease: LEASE,
+        // Long enough (about 400,000 ticks) that the cut always comes mid-run.
+        flags: &["--max-step", "0.0005"],
+        cut: Cut::HubEnd,
+        rows: 200,
+    });
+}
+
+/// Example 1 paced at 0.05 (a 20 s run) with the default lease, B cut off by `cut` a few
+/// ticks in.
+fn paced_partition(label: &'static str, cut: Cut) {
+    partition(&Partition {
+        label,
+        scenario: "paper-example1",
+        lease: DEFAULT_LEASE,
+        flags: &["--pace", "realtime:0.05"],
+        cut,
+        rows: 3,
+    });
+}
+
+/// B's link taken down in A, on the coordinator's side, during a paced run. (Before zenoh's
+/// links were made to close without lingering, the coordinator exited about 10 s after the
+/// lease.)
+#[test]
+fn a_paced_run_cut_off_on_the_coordinator_s_side_stops_every_process_within_the_lease_and_5_s() {
+    paced_partition("pacedhub", Cut::HubEnd);
+}
+
+/// B's link taken down in B, on the agents' side, during a paced run.
+#[test]
+fn a_paced_run_cut_off_on_the_agents_side_stops_every_process_within_the_lease_and_5_s() {
+    paced_partition("pacedhost", Cut::HostEnd);
+}
+
+/// Every frame between A and B lost without an answer, both links up, during a paced run.
+/// (Before a member's attempt to reopen its link was bounded, the agents of B exited about
+/// 10 s after the lease: closing their session waited for zenoh's attempt to reconnect.)
+#[test]
+fn a_paced_run_cut_off_silently_stops_every_process_within_the_lease_and_5_s() {
+    paced_partition("pacedsilent", Cut::Silent);
 }
 
 /// After the cut of host B: the coordinator failed naming agent 3 or 4 (the lease fired, not

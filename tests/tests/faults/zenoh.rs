@@ -1,7 +1,8 @@
 //! Faults only the zenoh transport has (real sessions over TCP on loopback): a foreign
 //! session on the run's key expressions, a wrong endpoint, a port in use, a peer of another
 //! wire version. Each stops the run or the process with a clear error within a stated bound,
-//! and leaves nothing behind (no process, no session on the run's port).
+//! and leaves nothing behind (no process, no session on the run's port). No line of zenoh's
+//! own reaches the launcher's output while sessions break off mid-run (the foreign sessions).
 
 use dptco_tests::*;
 use std::path::Path;
@@ -15,7 +16,10 @@ const SLOW: [&str; 2] = ["--max-step", "0.002"];
 fn zenoh_launch(scenario: &Path, out: &Path, run: &str, endpoint: &str) -> Proc {
     let mut flags = SLOW.to_vec();
     flags.extend(["--transport", "zenoh", "--listen", endpoint]);
-    Proc::spawn(launch_command(scenario, out, run, &flags))
+    let mut command = launch_command(scenario, out, run, &flags);
+    // Its processes log what a user sees by default.
+    command.env_remove("RUST_LOG");
+    Proc::spawn(command)
 }
 
 /// The zenoh link of `endpoint` with the run key `key`.
@@ -78,6 +82,12 @@ fn foreign_sessions_on_varpi_or_the_clock_stop_the_run() {
         assert!(
             stderr.contains(&format!("a sample on {key} was refused")) && stderr.contains(words),
             "{case}: the refusal must name {key} and say why: {stderr}"
+        );
+        // What the launcher forwards of its processes is dptco's, not zenoh's own lines.
+        let zenoh_lines = zenoh_internal_lines(&format!("{}{stderr}", launcher.stdout()));
+        assert!(
+            zenoh_lines.is_empty(),
+            "{case}: zenoh's own lines reached the launcher's output: {zenoh_lines:#?}"
         );
         let s = summary(&out);
         assert!(s["failure"].is_object(), "{case}: no failure recorded");
