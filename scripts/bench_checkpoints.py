@@ -6,10 +6,11 @@
 Builds nothing: run `cargo build --release --bins` first. Three measurements, each over real
 `coordinator launch` runs on this host (iceoryx2, the default protocol and placement):
 
-1. Overhead: wall seconds of Example 1 and Example 2 (`summary.json`'s `wall_seconds`, from the
-   start-up barrier to the last tick) at `--checkpoint-every` 0 (none), 10, 50, 100 (the
-   default) and 500, repetitions interleaved; the median of each, and its ratio to no
-   checkpoints.
+1. Overhead: the extra wall time of the checkpoint boundaries of Example 1 and Example 2 at
+   `--checkpoint-every` 100, 500 (the default) and 1000, within each run: from `clock.csv`,
+   each boundary tick's latency and the gap after it (the agents' and the coordinator's
+   writes) over the median of the other ticks. Comparing whole runs' wall times instead is
+   useless here: they vary by up to 50% from run to run on this machine.
 2. Recovery: Example 2 with a process killed (SIGKILL) mid-run, agents and the coordinator in
    turn; `restarts[0].recovery_seconds` of `summary.json` (from the fault's detection by the
    launcher to the first tick completed after it), median and worst. Over zenoh too.
@@ -18,6 +19,7 @@ Builds nothing: run `cargo build --release --bins` first. Three measurements, ea
 """
 
 import argparse
+import csv
 import json
 import os
 import signal
@@ -60,26 +62,45 @@ def pids(pattern):
     return [int(p) for p in found.stdout.split()]
 
 
+def boundary_cost(out, every):
+    """From a run's clock.csv: the extra wall time of its checkpoint boundaries (the latency
+    of each boundary tick and the gap after it, over the median of the other ticks) and
+    the run's wall time."""
+    with open(os.path.join(out, "clock.csv")) as f:
+        rows = list(csv.DictReader(f))
+    due = lambda k: (k + 1) % every == 0
+    lat = [(int(r["k"]), float(r["done_s"]) - float(r["release_s"])) for r in rows]
+    gaps = [(int(rows[i]["k"]), float(rows[i + 1]["release_s"]) - float(rows[i]["done_s"]))
+            for i in range(len(rows) - 1)]
+    base_lat = statistics.median([l for k, l in lat if not due(k)])
+    base_gap = statistics.median([g for k, g in gaps if not due(k)])
+    extra = (sum(l - base_lat for k, l in lat if due(k))
+             + sum(g - base_gap for k, g in gaps if due(k)))
+    count = sum(1 for k, _ in lat if due(k))
+    return extra, count, float(rows[-1]["done_s"])
+
+
 def overhead(reps, tmp):
-    spacings = [0, 10, 50, 100, 500]
-    print("## overhead: wall_seconds by --checkpoint-every (median of %d)" % reps)
+    spacings = [100, 500, 1000]
+    print("## overhead: the checkpoint boundaries' extra wall time, from clock.csv "
+          "(median over %d runs)" % reps)
     for name, scenario in SCENARIOS.items():
-        times = {e: [] for e in spacings}
-        for r in range(reps):
-            for every in spacings:
-                out = os.path.join(tmp, f"ovh-{name}-{every}")
+        for every in spacings:
+            per_boundary, share = [], []
+            for r in range(reps):
+                out = os.path.join(tmp, f"ovh-{name}-{every}-{r}")
                 p = launch(scenario, out, f"ovh{os.getpid()}", [
                     "--restarts", "0", "--checkpoint-every", str(every)])
                 _, err = p.communicate()
                 if p.returncode != 0:
                     sys.exit(f"{name} every {every} failed: {err}")
-                times[every].append(summary(out)["wall_seconds"])
-        base = statistics.median(times[0])
-        ticks = summary(os.path.join(tmp, f"ovh-{name}-0"))["ticks"]
-        for every in spacings:
-            m = statistics.median(times[every])
-            print(f"{name} ({ticks} ticks) every {every:>3}: {m:.3f} s  ratio {m / base:.3f}"
-                  f"  all {[round(t, 3) for t in times[every]]}")
+                extra, count, wall = boundary_cost(out, every)
+                per_boundary.append(extra / max(count, 1))
+                share.append(extra / (wall - extra))
+            print(f"{name} every {every:>4}: {count} boundaries, "
+                  f"{1e3 * statistics.median(per_boundary):.2f} ms each, "
+                  f"{100 * statistics.median(share):.1f}% of the run "
+                  f"(all {[round(100 * x, 1) for x in share]})")
 
 
 def recovery(kills, tmp, zenoh):

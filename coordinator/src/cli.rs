@@ -102,7 +102,7 @@ pub struct RunArgs {
     #[arg(long, value_name = "PROTOCOL")]
     pub protocol: Option<Protocol>,
     /// Coordinated checkpoints every this many ticks (0: none), under `OUT/checkpoints/`;
-    /// overrides `[runtime] checkpoint_every` (default 100). The agents must be given the
+    /// overrides `[runtime] checkpoint_every` (default 500). The agents must be given the
     /// same.
     #[arg(long, value_name = "TICKS")]
     pub checkpoint_every: Option<u64>,
@@ -176,7 +176,7 @@ pub struct LaunchArgs {
     #[arg(long, value_name = "N")]
     pub restarts: Option<u32>,
     /// Coordinated checkpoints every this many ticks (0: none); overrides `[runtime]
-    /// checkpoint_every` (default 100). Without restarts there are none unless this is given.
+    /// checkpoint_every` (default 500). Without restarts there are none unless this is given.
     #[arg(long, value_name = "TICKS")]
     pub checkpoint_every: Option<u64>,
     /// Tests only: every agent sleeps this many microseconds in each stage, to slow a run

@@ -811,6 +811,9 @@ mod tests {
             assert!(e.to_string().contains(flag), "{e}");
             assert!(e.downcast_ref::<BadFlags>().is_some());
         }
+        let args = launch_args(&[]);
+        let every = checkpoint_every_of(&args, &scenario_of(&args), DEFAULT_RESTARTS);
+        assert_eq!(every, dptco_formats::scenario::DEFAULT_CHECKPOINT_EVERY);
         let args = launch_args(&["--restarts", "0"]);
         assert_eq!(checkpoint_every_of(&args, &scenario_of(&args), 0), 0);
         let args = launch_args(&["--restarts", "0", "--checkpoint-every", "7"]);

@@ -31,7 +31,7 @@ pub use error::{AgentsDiffer, ScenarioError};
 pub use load::{parse_public, Overrides};
 pub use spec::{
     EndPolicy, EndSpec, Gains, GeneratorInit, PrivateSpec, PublicSpec, RuntimeSpec, ScheduleSpec,
-    TrackingSpec, DEFAULT_STEP_RTOL, MIN_STEP_RTOL,
+    TrackingSpec, DEFAULT_CHECKPOINT_EVERY, DEFAULT_STEP_RTOL, MIN_STEP_RTOL,
 };
 
 use crate::topology::Topology;

@@ -242,7 +242,7 @@ pub struct RuntimeSpec {
 }
 
 /// The default spacing of checkpoints, in ticks (its cost is in BENCHMARKS.md).
-pub const DEFAULT_CHECKPOINT_EVERY: u64 = 100;
+pub const DEFAULT_CHECKPOINT_EVERY: u64 = 500;
 
 impl RuntimeSpec {
     /// The spacing of checkpoints: `flag` if given, else the scenario's, else the default;
