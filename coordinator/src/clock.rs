@@ -210,7 +210,8 @@ fn drive_over<T: Transport>(
     let mut link = transport
         .create_coordinator(cfg, options)
         .context("cannot create the run's services")?;
-    // Agents may start now: they only open what exists.
+    // A launcher starts the agents now; agents started by hand may be waiting already (they
+    // open the services as they appear).
     println!("{SERVICES_READY} {}", cfg.run_id);
     std::io::Write::flush(&mut std::io::stdout())?;
     tracing::info!(run = %cfg.run_id, agents = cfg.n_agents, ticks = plan.schedule.len(), stages = plan.stages, "services created; waiting for agents");

@@ -12,6 +12,7 @@ use crate::services::WakeService;
 use crate::services::{
     create_node, Access, EstimateSubscriber, HeldServices, KeyService, RunServices, ESTIMATE_BUFFER,
 };
+use crate::sweep::{remove_dead_nodes, LastOut};
 use crate::wait::{liveness_and_pids, wait_on_any, Liveness};
 use dptco_os::process::exists as process_exists;
 use dptco_protocol::neighbours::{Missing, NeighbourBuffer, Offered};
@@ -190,13 +191,18 @@ pub struct AgentLink {
     dead_neighbour: Option<(usize, &'static str, Instant)>,
     _services: HeldServices,
     _node: Node<Svc>,
+    /// Last: the node is gone when it drops.
+    _last_out: LastOut,
 }
 
 impl AgentLink {
-    /// Creates node `agent-<agent>`, opens the run's services (retrying while the coordinator
-    /// has not created them yet), creates the ports, says hello and blocks until the
-    /// coordinator reports every agent connected. Then publish the initial estimate and call
-    /// [`AgentPort::announce_ready`]. Everything must happen before `deadline`.
+    /// Creates node `agent-<agent>`, opens the run's services, creates the ports, says hello
+    /// and blocks until the coordinator reports every agent connected. Then publish the
+    /// initial estimate and call [`AgentPort::announce_ready`]. Everything must happen before
+    /// `deadline`. The agent may start before the coordinator: until `deadline` it waits for
+    /// each service to appear, sleeping between attempts (a bounded back-off). Before its node
+    /// exists it removes the stale resources of the run's dead nodes, so that a crashed run's
+    /// services are not mistaken for the coordinator's.
     pub fn open(cfg: &RunConfig, agent: usize, deadline: Instant) -> Result<Self, IpcError> {
         Self::open_with(cfg, agent, deadline, &LinkOptions::default())
     }
@@ -218,6 +224,7 @@ impl AgentLink {
             )));
         }
         let config = iceoryx_config(&cfg.run_id)?;
+        remove_dead_nodes(&config, &cfg.run_id);
         let node = create_node(&config, &agent_node_name(agent))?;
         let services = RunServices::new(&node, cfg, Access::Open(deadline));
         let read = &cfg.neighbours[agent];
@@ -241,6 +248,7 @@ impl AgentLink {
         }
         let link = Self {
             cfg: cfg.clone(),
+            _last_out: LastOut::new(&cfg.run_id, &config),
             config,
             agent,
             agent_u32: agent as u32,

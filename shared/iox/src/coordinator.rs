@@ -2,11 +2,11 @@
 //! broadcasts the clock's ticks and collects the agents' reports, checking on the agents'
 //! nodes while it waits.
 
-use crate::cleanup::cleanup_run;
 use crate::error::IpcError;
 use crate::names::{agent_node_name, iceoryx_config, Svc, COORDINATOR_NODE_NAME, LIVENESS_PERIOD};
 use crate::ports::{Reader, Writer};
 use crate::services::{create_node, Access, HeldServices, RunServices};
+use crate::sweep::{prepare_for_coordinator, LastOut};
 use crate::wait::{liveness_of, Liveness};
 use dptco_engine::clock::Tick;
 use dptco_protocol::transport::{
@@ -39,12 +39,17 @@ pub struct CoordinatorLink {
     round_norm: f64,
     _services: HeldServices,
     _node: Node<Svc>,
+    /// Last: the node is gone when it drops.
+    _last_out: LastOut,
 }
 
 impl CoordinatorLink {
-    /// Removes the leftovers of a previous run with the same id ([`cleanup_run`]), then creates
-    /// the coordinator node and every service of the run. Fails with [`IpcError::RunInUse`] if
-    /// processes of a run with that id are still alive. Call before starting any agent.
+    /// Creates the coordinator node and every service of the run, with its own ports on them.
+    /// Agents may have started before: their live nodes are accepted, and they open the
+    /// services as they appear. First removes what a previous run with the same id left (the
+    /// stale resources of dead nodes; its files when nothing of the run is alive or starting,
+    /// see the `sweep` module). Fails with [`IpcError::RunInUse`] if a node of the run other
+    /// than its agents is alive: another coordinator, a live run with this id.
     pub fn create(cfg: &RunConfig) -> Result<Self, IpcError> {
         Self::create_with(cfg, &LinkOptions::default())
     }
@@ -53,13 +58,22 @@ impl CoordinatorLink {
     /// [`LinkOptions::key_exchange`] also one key service per agent.
     pub fn create_with(cfg: &RunConfig, options: &LinkOptions) -> Result<Self, IpcError> {
         cfg.validate()?;
-        cleanup_run(&cfg.run_id)?;
         let config = iceoryx_config(&cfg.run_id)?;
+        let prepared = prepare_for_coordinator(cfg, &config)?;
+        if !prepared.waiting.is_empty() {
+            tracing::info!(run = %cfg.run_id, agents = ?prepared.waiting, "agents are waiting for the run's services");
+        }
         let node = create_node(&config, COORDINATOR_NODE_NAME)?;
         let n = cfg.n_agents;
         let services = RunServices::new(&node, cfg, Access::Create);
+        // The coordinator's ports on the clock and done services exist before any other
+        // service: an agent says hello on `done` only once it has opened every service it
+        // uses, the last of which (its wake-up service) is created below, so its hello
+        // always finds the coordinator's subscriber, whichever process started first.
         let clock = services.clock()?;
+        let clock_writer = clock.writer()?;
         let done = services.done()?;
+        let done_reader = done.reader()?;
         let estimates = (0..n)
             .map(|j| services.estimate(j))
             .collect::<Result<Vec<_>, _>>()?;
@@ -73,16 +87,17 @@ impl CoordinatorLink {
 
         Ok(Self {
             cfg: cfg.clone(),
-            config,
             agent_names: (0..n).map(agent_node_name).collect(),
-            clock: clock.writer()?,
-            done: done.reader()?,
+            clock: clock_writer,
+            done: done_reader,
             origins: vec![None; n],
             last_k: 0,
             stopped: false,
             round_norm: 0.0,
             _services: HeldServices::new(clock, done, estimates, keys, wakes),
             _node: node,
+            _last_out: LastOut::new(&cfg.run_id, &config),
+            config,
         })
     }
 

@@ -11,9 +11,10 @@
 //!
 //! # Services
 //!
-//! The coordinator creates every service of the run, with limits sized for `N` agents, before
-//! any agent starts; agents only open them. Each service is described once (name, types,
-//! limits) and the same description serves to create and to open it.
+//! The coordinator creates every service of the run, with limits sized for `N` agents; agents
+//! only open them, and may start before or after the coordinator (they wait for each service
+//! to appear). Each service is described once (name, types, limits) and the same description
+//! serves to create and to open it.
 //!
 //! | service                 | pattern                                 | writers               | readers         |
 //! |-------------------------|-----------------------------------------|-----------------------|-----------------|
@@ -35,12 +36,20 @@
 //!
 //! # Start-up handshake
 //!
-//! 1. [`CoordinatorLink::create`] removes what a previous run with the same id left behind and
-//!    creates all services; then the agent processes are started.
-//! 2. [`AgentLink::open`] opens the services, creates its ports, sends [`DoneKind::Hello`] and
-//!    blocks until the coordinator has a hello from every agent and broadcasts
-//!    [`TickKind::Connected`]. At that point every subscriber of the run exists, so no estimate
-//!    published afterwards can be missed.
+//! The processes start in any order, within the agents' deadline (`[runtime]
+//! connect_timeout_ms` in the binaries):
+//!
+//! 1. [`CoordinatorLink::create`] removes what a previous run with the same id left behind
+//!    (never a file that a live or starting process of the run may own), refuses a run in
+//!    which another coordinator lives, accepts the nodes of agents already waiting, and
+//!    creates all services, its own ports on the clock and done services first.
+//! 2. [`AgentLink::open`] removes the stale resources of the run's dead nodes, opens the
+//!    services (retrying with a bounded back-off until they exist), creates its ports, sends
+//!    [`DoneKind::Hello`] and blocks until the coordinator has a hello from every agent and
+//!    broadcasts [`TickKind::Connected`]. A hello is never lost: an agent sends it only after
+//!    it opened its wake-up service, which the coordinator creates after its done subscriber.
+//!    At the barrier every subscriber of the run exists, so no estimate published afterwards
+//!    can be missed.
 //! 3. In the masked mode the agent publishes its public key ([`AgentPort::publish_key`]). The
 //!    agent publishes its initial estimate ([`AgentPort::publish_estimate`]) and calls
 //!    [`AgentPort::announce_ready`]. Every key is therefore sent before the first tick, and an
@@ -83,8 +92,13 @@
 //!
 //! Ports, services and nodes are released on drop. iceoryx2 keeps a per-domain management
 //! segment after the last process exits, and a killed process leaves its resources behind until
-//! someone removes them: call [`cleanup_run`] before a run starts with a reused id and after all
-//! its processes have exited. [`leftover_files`] lists what is left of a run on disk.
+//! someone removes them. Every link (and the observer) removes the run's files when it is the
+//! last of the run to leave, once its node is gone; the coordinator removes a previous run's
+//! leftovers when it starts (the `sweep` module argues why neither removes a file that a
+//! process of the run still needs). So a run started by hand leaves nothing, whether it
+//! succeeds or fails, unless all its processes are killed. A launcher calls [`cleanup_run`]
+//! after all its processes have exited. [`leftover_files`] lists what is left of a run on
+//! disk.
 //! [`runs_with_files`] lists every run that has files on this machine, and [`clean_dead_runs`]
 //! removes the leftovers of each one whose processes are all gone (a launcher killed with
 //! SIGKILL cleans nothing), never touching a live run.
@@ -116,6 +130,7 @@
 //! - `transport`: [`Iceoryx2`];
 //! - `listing` and `observer`: [`Observer`] and what it reports;
 //! - `cleanup`: [`cleanup_run`], [`leftover_files`];
+//! - `sweep`: what each process removes when it joins a run and when it leaves it;
 //! - `runs`: [`runs_with_files`], [`clean_dead_runs`].
 //!
 //! [`WireTick`]: dptco_wire::message::WireTick
@@ -149,6 +164,7 @@ mod observer;
 mod ports;
 mod runs;
 mod services;
+mod sweep;
 mod transport;
 mod wait;
 

@@ -8,6 +8,7 @@ use crate::listing::{
 };
 use crate::names::{iceoryx_config, Svc, OBSERVER_BUFFER, OBSERVER_NODE_NAME};
 use crate::services::{create_node, TypedPubSub};
+use crate::sweep::LastOut;
 use crate::wait::list_nodes;
 use dptco_wire::message::{Done, EstimateHeader, PublicKey, WireMessage, WireTick};
 use iceoryx2::config::Config;
@@ -116,6 +117,8 @@ pub struct Observer {
     waitset: WaitSet<Svc>,
     publishers: Vec<PortInfo>,
     node: Node<Svc>,
+    /// Last: the node is gone when it drops (the observer may be the last of the run to go).
+    _last_out: LastOut,
 }
 
 impl Debug for Observer {
@@ -157,6 +160,7 @@ impl Observer {
             })?;
         let mut observer = Self {
             run_id: run_id.to_owned(),
+            _last_out: LastOut::new(run_id, &config),
             config,
             services: Vec::new(),
             feeds: Vec::new(),

@@ -173,6 +173,13 @@ fn nodes_in_use(run: &str) -> Result<Vec<String>, IpcError> {
     Ok(in_use)
 }
 
+/// The processes other than this one whose command line names run `run` (`--run <id>`).
+pub(crate) fn other_processes_of(run: &str) -> Vec<u32> {
+    processes_by_run(Path::new("/proc"), std::process::id())
+        .remove(run)
+        .unwrap_or_default()
+}
+
 /// For each run id named on a command line (`--run <id>` or `--run=<id>`), the processes
 /// under `proc_dir` whose command line names it, except process `me`.
 fn processes_by_run(proc_dir: &Path, me: u32) -> BTreeMap<String, Vec<u32>> {

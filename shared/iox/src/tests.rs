@@ -186,7 +186,8 @@ fn lockstep_rounds_between_threads_then_nothing_is_left() {
         );
     }
     drop(coordinator);
-    assert!(!leftover_files(&cfg.run_id).is_empty());
+    // The last link to leave removed the run's files.
+    assert_eq!(leftover_files(&cfg.run_id), Vec::<PathBuf>::new());
     clean(&cfg.run_id);
 }
 
