@@ -11,7 +11,7 @@
 //!
 //! | concern | binary | what it holds |
 //! |---|---|---|
-//! | a run that fails | `faults/` | the fault table (`matrix.rs`: every fault over transport x protocol x pace, a seeded sample by default, all of it with `scripts/faults.sh`), faults of one transport (`iceoryx2.rs`, `zenoh.rs`), what a crashed run leaves and who removes it (`leftovers.rs`) |
+//! | a run that fails | `faults/` | the fault table (`matrix.rs`: every fault over transport x protocol x pace, a seeded sample by default, all of it with `scripts/faults.sh`), faults of one transport (`iceoryx2.rs`, `zenoh.rs`), what a crashed run leaves and who removes it (`leftovers.rs`), runs started by hand in any order (`start_order.rs`) |
 //! | input that is refused | `bad_input/` | topology, scenario and private files (`files.rs`), data files (`data.rs`), what only the pre-flight sees (`preflight.rs`), runtime fields and flags (`runtime.rs`) |
 //! | processes compute what the simulator computes | `equivalence/` | per transport (`transports.rs`), per protocol (`protocols.rs`), runs side by side (`concurrent.rs`) |
 //! | what a run computes | `numerics/` | error-controlled ticks (`adaptive.rs`), the hold policy (`hold.rs`) |

@@ -1,36 +1,40 @@
 //! What a crashed run leaves behind, and who removes it. A crashed run (every process killed
-//! with SIGKILL) leaves dead iceoryx2 nodes and shared memory; a launcher killed with
-//! SIGKILL leaves its run's shared memory (its processes exit by themselves). The next start
-//! with the same run id, `coordinator clean`, or the next `launch` of any run id removes
-//! them; neither touches a live run: one in progress beside the clean finishes with exactly
-//! the trajectories of the same scenario run alone.
+//! with SIGKILL) leaves dead iceoryx2 nodes and shared memory. The next start with the same
+//! run id, `coordinator clean`, or the next `launch` of any run id removes them; neither
+//! touches a live run: one in progress beside the clean finishes with exactly the
+//! trajectories of the same scenario run alone. A launcher killed alone leaves nothing: its
+//! processes exit by themselves and the last of them removes the run's files.
 
 use dptco_tests::*;
 use std::path::Path;
 use std::time::Duration;
 
-/// Starts a launch of `quadratic-ring6` with a long schedule, waits until it writes rows,
-/// kills the launcher with SIGKILL and waits until its children are gone; returns what the
-/// run left in `/dev/shm` (not empty).
-fn launch_and_kill_the_launcher(run: &str, out: &Path) -> Vec<String> {
+/// Starts a launch of `quadratic-ring6` with a long schedule and waits until it writes rows.
+fn launch_under_way(run: &str, out: &Path) -> Proc {
     let quad = scenario("quadratic-ring6");
-    let mut launcher = spawn_launch(&quad, out, run, &["--max-step", "0.002", "--quiet"]);
+    let launcher = Proc::spawn(launch_command(&quad, out, run, &["--max-step", "0.002"]));
+    launcher.wait_for_rows(out, 1, 200, LIMIT);
+    launcher
+}
+
+/// Crashes a launch of `quadratic-ring6` under way: the launcher is stopped (SIGSTOP, so that
+/// it reacts to nothing), every other process of the run is killed with SIGKILL, then the
+/// launcher. Returns what the run left in `/dev/shm` (not empty).
+fn launch_and_crash(run: &str, out: &Path) -> Vec<String> {
+    let mut launcher = launch_under_way(run, out);
+    signal(launcher.pid(), libc::SIGSTOP);
+    for pid in run_pids(run).into_iter().filter(|&p| p != launcher.pid()) {
+        try_signal(pid, libc::SIGKILL);
+    }
     assert!(
-        wait_until(LIMIT, || rows_written(out, 1) > 200),
-        "the run {run} did not start"
-    );
-    signal(launcher.id() as i32, libc::SIGKILL);
-    launcher.wait().expect("reap the launcher");
-    assert!(
-        wait_until(LIMIT, || run_pids(run).is_empty()),
-        "the processes of {run} did not exit after their launcher was killed: {:?}",
+        wait_until(LIMIT, || run_pids(run) == [launcher.pid()]),
+        "the processes of {run} did not die: {:?}",
         run_pids(run)
     );
+    signal(launcher.pid(), libc::SIGKILL);
+    launcher.finish(LIMIT, "launcher");
     let left = shm_entries(run);
-    assert!(
-        !left.is_empty(),
-        "a SIGKILLed launcher leaves shared memory"
-    );
+    assert!(!left.is_empty(), "a crashed run leaves shared memory");
     eprintln!("run {run} left {left:?}");
     left
 }
@@ -123,14 +127,34 @@ fn leftovers_of_a_crashed_run_are_cleaned_at_the_next_start() {
     assert_nothing_left(&run, "after the next start");
 }
 
+/// A launcher killed with SIGKILL: its processes exit by themselves (their output pipe is
+/// gone, or their coordinator) and the last of them removes the run's files, so nothing of the
+/// run is left, with no clean after it.
 #[test]
-fn clean_removes_a_killed_launchers_leftovers_and_leaves_a_live_run_untouched() {
+fn a_killed_launchers_processes_exit_and_leave_nothing() {
+    let _serial = serial();
+    let run = run_id("killedlauncher");
+    let _guard = RunGuard(run.clone());
+    let out = scratch("killed-launcher");
+    let mut launcher = launch_under_way(&run, &out);
+    signal(launcher.pid(), libc::SIGKILL);
+    launcher.finish(LIMIT, "launcher");
+    assert!(
+        wait_until(LIMIT, || run_pids(&run).is_empty()),
+        "the processes of {run} did not exit after their launcher was killed: {:?}",
+        run_pids(&run)
+    );
+    assert_nothing_left(&run, "after the launcher was killed");
+}
+
+#[test]
+fn clean_removes_a_crashed_runs_leftovers_and_leaves_a_live_run_untouched() {
     let _serial = serial();
     let dead = run_id("cleandead");
     let live = run_id("cleanlive");
     let _guards = [RunGuard(dead.clone()), RunGuard(live.clone())];
     let base = scratch("clean");
-    let left = launch_and_kill_the_launcher(&dead, &base.join("dead"));
+    let left = launch_and_crash(&dead, &base.join("dead"));
 
     // A live run beside it, in progress when the clean runs.
     let out = base.join("live");
@@ -151,17 +175,25 @@ fn clean_removes_a_killed_launchers_leftovers_and_leaves_a_live_run_untouched() 
         "the live run ended before the clean: the test proves nothing"
     );
 
-    // The dead run's leftovers are gone, and the output names each of them and the run.
+    // The dead run's leftovers are gone. The output names the run, the dead nodes whose
+    // resources iceoryx2 removed (most of the files), and each file removed besides: the
+    // domain's management segment among them.
     assert_nothing_left(&dead, "the dead run");
-    for name in &left {
-        assert!(
-            stdout.contains(&format!("removed /dev/shm/{name}")),
-            "clean must name {name}: {stdout}"
-        );
-    }
+    let segment = left
+        .iter()
+        .find(|name| name.ends_with(".global_mgmt"))
+        .expect("the crash left the management segment");
     assert!(
-        stdout.contains(&format!("removed dead run {dead}: ")),
-        "clean must name the run: {stdout}"
+        stdout.contains(&format!("removed /dev/shm/{segment}")),
+        "clean must name {segment}: {stdout}"
+    );
+    let line = stdout
+        .lines()
+        .find(|l| l.starts_with(&format!("removed dead run {dead}: ")))
+        .unwrap_or_else(|| panic!("clean must name the run: {stdout}"));
+    assert!(
+        line.contains("and the stale resources of") && line.contains("dead iceoryx2 node"),
+        "clean must say it removed the dead nodes: {line}"
     );
     // The live run is named as left, and none of its files was removed.
     assert!(
@@ -176,7 +208,8 @@ fn clean_removes_a_killed_launchers_leftovers_and_leaves_a_live_run_untouched() 
     );
 
     run.finish();
-    dptco_iox::cleanup_run(&live).expect("clean up the live run");
+    // Started by hand, it cleaned up after itself.
+    assert_nothing_left(&live, "the live run, once ended");
     let alone = base.join("alone");
     simulate(&scenario("quadratic-ring6"), &alone, &steps);
     assert_eq!(
@@ -194,13 +227,13 @@ fn clean_removes_a_killed_launchers_leftovers_and_leaves_a_live_run_untouched() 
 }
 
 #[test]
-fn launch_removes_a_killed_launchers_leftovers_at_start_and_logs_it() {
+fn launch_removes_a_crashed_runs_leftovers_at_start_and_logs_it() {
     let _serial = serial();
     let dead = run_id("launchdead");
     let next = run_id("launchnext");
     let _guards = [RunGuard(dead.clone()), RunGuard(next.clone())];
     let base = scratch("clean-launch");
-    launch_and_kill_the_launcher(&dead, &base.join("dead"));
+    launch_and_crash(&dead, &base.join("dead"));
 
     let o = launch(
         &scenario("quadratic-ring6"),

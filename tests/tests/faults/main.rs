@@ -9,6 +9,7 @@
 //! | `iceoryx2` | faults only iceoryx2 has: foreign publishers, a second launch with a live run's id |
 //! | `zenoh` | faults only zenoh has: foreign sessions, a wrong endpoint, a port in use, another wire version |
 //! | `leftovers` | what a crashed run or a killed launcher leaves, and who removes it |
+//! | `start_order` | runs started by hand over iceoryx2 in any order (agents first, all at once), with and without a killed agent: each leaves nothing |
 //!
 //! Across network namespaces (a lost host, a partition) see `hosts.rs`. The only timing
 //! assertions are the liveness bounds of RELIABILITY.md, as bounded waits; other waits have
@@ -19,4 +20,5 @@
 mod iceoryx2;
 mod leftovers;
 mod matrix;
+mod start_order;
 mod zenoh;

@@ -549,7 +549,7 @@ fn coordinator_killed(ctx: &Ctx, case: &Case, run: &str) {
 
 /// SIGKILL of the coordinator, the processes started by hand (to see each agent's exit
 /// status): every agent exits within 2 s with status 1 and a message naming the
-/// coordinator; `cleanup_run` then leaves nothing.
+/// coordinator; nothing is left, with no cleanup after the run.
 fn coordinator_killed_by_hand(ctx: &Ctx, case: &Case, run: &str) {
     let out = scratch("fault-coordinator-killed-by-hand");
     let link = case.transport.link(&out);
@@ -589,7 +589,7 @@ fn coordinator_killed_by_hand(ctx: &Ctx, case: &Case, run: &str) {
     let (status, _) = coordinator.finish(LIMIT, "coordinator");
     assert!(!status.success(), "{case}");
     assert_whole_prefixes(&out, &ctx.reference, None, &case.to_string());
-    dptco_iox::cleanup_run(run).expect("cleanup after the run");
+    // No cleanup: the last agent to leave removed the run's files.
     assert_nothing_left_over(run, &link, &case.to_string());
     eprintln!("{case}: every agent gone {gone:?} after the kill");
 }
