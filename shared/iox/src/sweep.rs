@@ -95,8 +95,10 @@ pub(crate) fn prepare_for_coordinator(
             nodes: census.alive,
         });
     }
+    let mut waiting: Vec<String> = waiting.into_iter().cloned().collect();
+    waiting.sort();
     let mut prepared = Prepared {
-        waiting: waiting.into_iter().cloned().collect(),
+        waiting,
         removed: CleanupReport {
             dead_nodes_removed: census.dead_removed,
             dead_nodes_failed: census.dead_failed + census.dead_busy,
