@@ -18,9 +18,11 @@ pub struct Checkpoints {
 }
 
 impl Checkpoints {
-    /// Removes every checkpoint of this agent (a run that completed needs none).
+    /// Removes every checkpoint of this agent (a run that completed needs none), and the
+    /// directory if it is then empty (the last process of the run to finish removes it).
     pub fn remove_all(&self) {
         checkpoint::remove_older(&self.dir, self.header.process, u64::MAX);
+        let _ = std::fs::remove_dir(&self.dir);
     }
 }
 
