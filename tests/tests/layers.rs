@@ -108,6 +108,8 @@ const LAYERS: [Layer; 12] = [
             "serde",
             "serde_json",
             "postcard",
+            // The hash that ends a checkpoint file.
+            "blake3",
             "toml",
             "thiserror",
         ],
