@@ -182,6 +182,18 @@ fn push_csv_line(row: &Row, out: &mut String) {
     }
 }
 
+/// Takes the exclusive `flock` a trajectory's writer holds: a file that another process is
+/// writing is [`OutputError::InUse`].
+fn lock_trajectory(file: &std::fs::File, path: &Path) -> Result<(), OutputError> {
+    match file.try_lock() {
+        Ok(()) => Ok(()),
+        Err(std::fs::TryLockError::WouldBlock) => Err(OutputError::InUse {
+            path: path.to_path_buf(),
+        }),
+        Err(std::fs::TryLockError::Error(cause)) => Err(io_error(path, "lock")(cause)),
+    }
+}
+
 /// Writes one agent's trajectory file row by row, through an [`AppendFile`]: a row costs no
 /// system call and is in the file (in the page cache) as soon as [`TrajectoryWriter::write`]
 /// returns, so a killed agent's file keeps every completed row; [`trim_zero_tail`] then cuts
@@ -207,11 +219,7 @@ impl TrajectoryWriter {
             .truncate(false)
             .open(&path)
             .map_err(io_error(&path, "create"))?;
-        match file.try_lock() {
-            Ok(()) => {}
-            Err(std::fs::TryLockError::WouldBlock) => return Err(OutputError::InUse { path }),
-            Err(std::fs::TryLockError::Error(cause)) => return Err(io_error(&path, "lock")(cause)),
-        }
+        lock_trajectory(&file, &path)?;
         file.set_len(0).map_err(io_error(&path, "truncate"))?;
         let header = format!("{}\n", csv_header(first));
         file.write_all(header.as_bytes())
@@ -233,11 +241,7 @@ impl TrajectoryWriter {
             .write(true)
             .open(&path)
             .map_err(io_error(&path, "open"))?;
-        match file.try_lock() {
-            Ok(()) => {}
-            Err(std::fs::TryLockError::WouldBlock) => return Err(OutputError::InUse { path }),
-            Err(std::fs::TryLockError::Error(cause)) => return Err(io_error(&path, "lock")(cause)),
-        }
+        lock_trajectory(&file, &path)?;
         let found = file.metadata().map_err(io_error(&path, "read"))?.len();
         if found < len {
             let cause = std::io::Error::other(format!(
